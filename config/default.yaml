@@ -1,0 +1,78 @@
+# AvoHarvest default configuration.
+#
+# Frames (see ../shared/SPEC.md, "Frames and clocks"):
+#   arm base frame x0y0z0: midway between the arms' first joints, aligned with the UAV body
+#   FRD frame (x forward = where both arms reach at zero joints, y right, z down).
+#   Lengths in the robot model are millimetres (as the paper's DH tables); camera and
+#   mounting translations are metres (as the paper's camera offset). Angles are degrees.
+#
+# The DH tables and joint limits are the paper's (Tables I and II, Section II-D).
+# The chassis shapes, link radii and home poses are this project's estimates of the
+# prototype (a DJI Matrice 350 with the dual-arm assembly below it): the paper gives no CAD.
+
+arms:
+  gripper:                      # 3 DoF; T = Trans_z(+l) A1 A2 A3, l = 116.76 mm
+    base_mm: [0.0, 0.0, 116.76]
+    links:                      # A = Rot_z(theta) Trans_z(d) Trans_x(a) Rot_x(alpha)
+      - { a_mm: 142.0, d_mm: 0.0,    alpha_deg: 0.0,   limits_deg: [-90, 90], radius_mm: 22 }
+      - { a_mm: 111.0, d_mm: 0.0,    alpha_deg: -90.0, limits_deg: [-90, 90], radius_mm: 20 }
+      - { a_mm: 200.0, d_mm: 15.975, alpha_deg: 0.0,   limits_deg: [-90, 90], radius_mm: 18 }
+    end_effector_radius_mm: 55  # the iris hand engulfs a 7-11 cm fruit
+    home_deg: [85, 90, 85]      # folded up and back on the right side, clear of the camera
+  fixer:                        # 4 DoF; T = Trans_z(-l) A1 A2 A3 A4
+    base_mm: [0.0, 0.0, -116.76]
+    links:
+      - { a_mm: 142.0, d_mm: 0.0, alpha_deg: -90.0, limits_deg: [-90, 90], radius_mm: 22 }
+      - { a_mm: 111.0, d_mm: 0.0, alpha_deg: 90.0,  limits_deg: [-90, 90], radius_mm: 20 }
+      - { a_mm: 80.0,  d_mm: 0.0, alpha_deg: -90.0, limits_deg: [-90, 90], radius_mm: 18 }
+      - { a_mm: 122.0, d_mm: 0.0, alpha_deg: 0.0,   limits_deg: [-90, 90], radius_mm: 16 }
+    end_effector_radius_mm: 30  # jaw around the peduncle
+    home_deg: [-85, 0, -85, 0]  # folded back on the left side
+  peduncle_offset_mm: 100       # peduncle grasp point above the fruit centre (paper)
+  # Fixer redundancy (4 joints for a 3D point): maximise
+  #   margin_weight * smallest joint-limit margin [rad] - approach_weight * |approach . up|
+  # i.e. jaws that approach the hanging peduncle horizontally, far from the joint limits.
+  fixer_approach_weight: 1.0
+  fixer_margin_weight: 0.5
+  fixer_yaw_samples: 61         # 3 deg steps over the first joint's range, then refined
+
+chassis:                        # obstacles in the arm base frame (mm)
+  shapes:
+    - name: body                # centre frame, batteries and electronics of the UAV
+      cuboid: { center_mm: [-40, 0, -330], half_extents_mm: [200, 150, 90] }
+    - name: mounting_base       # 3D-printed column that carries both arms' first joints
+      cuboid: { center_mm: [-60, 0, -40], half_extents_mm: [35, 50, 200] }
+    - name: camera              # RealSense D435i, 90 x 25 x 25 mm, pitched 15 deg down
+      cuboid: { center_mm: [-12, 86.53, 64.36], half_extents_mm: [12.5, 45, 12.5], rpy_deg: [0, -15, 0] }
+    - name: gear_leg_front_left
+      capsule: { a_mm: [60, -200, -240], b_mm: [90, -320, 300], radius_mm: 12 }
+    - name: gear_leg_front_right
+      capsule: { a_mm: [60, 200, -240], b_mm: [90, 320, 300], radius_mm: 12 }
+    - name: gear_leg_rear_left
+      capsule: { a_mm: [-200, -200, -240], b_mm: [-230, -320, 300], radius_mm: 12 }
+    - name: gear_leg_rear_right
+      capsule: { a_mm: [-200, 200, -240], b_mm: [-230, 320, 300], radius_mm: 12 }
+    - name: gear_skid_left
+      capsule: { a_mm: [-300, -320, 300], b_mm: [200, -320, 300], radius_mm: 12 }
+    - name: gear_skid_right
+      capsule: { a_mm: [-300, 320, 300], b_mm: [200, 320, 300], radius_mm: 12 }
+
+camera:
+  # RealSense D435 colour stream at 640x480 (depth aligned to colour): 55 x 43 deg.
+  intrinsics: { width: 640, height: 480, fx: 615.0, fy: 615.0, cx: 320.0, cy: 240.0 }
+  depth_range_m: [0.17, 2.0]    # D435 minimum range at 640x480; beyond 2 m depth is too noisy
+  extrinsics:                   # optical frame (x right, y down, z forward) -> arm base
+    translation_m: [0.0, 0.08653, 0.06436]     # the paper's v
+    # Looks forward, pitched 15 deg down (SPEC "Frames"); the paper's literal
+    # Rot_x(15) Rot_z(180) is kept in config/paper-literal-camera.yaml.
+    rotation:
+      - rot_y_deg: -15
+      - matrix: [[0, 0, 1], [1, 0, 0], [0, 1, 0]]
+
+mounting:                       # arm base frame -> UAV body FRD (origin at the centre of mass)
+  translation_m: [0.04, 0.0, 0.33]
+  rotation: []
+
+workspace:
+  resolution_mm: 10
+  min_visible_l: 0.5            # refuse a camera that sees less task-feasible volume than this

@@ -1,0 +1,61 @@
+//! AvoHarvest: companion-computer software for a bimanual avocado-harvesting drone.
+//!
+//! The robot model follows Zhou et al., "Vision-assisted avocado harvesting with aerial
+//! bimanual manipulation" (UC Riverside); see `../shared/SPEC.md` for the frames and facts used.
+//! Pure algorithms live in [`kinematics`], [`collision`], [`workspace`] and [`camera`];
+//! [`config`] loads and validates the YAML configuration and [`robot`] assembles the model.
+
+pub mod camera;
+pub mod collision;
+pub mod config;
+pub mod kinematics;
+pub mod plot;
+pub mod robot;
+pub mod workspace;
+
+use config::{Config, ConfigError};
+use robot::Robot;
+use workspace::WorkspaceMap;
+
+/// A configuration that passed every check, with the robot model and workspace built from it.
+#[derive(Debug, Clone)]
+pub struct Validated {
+    /// The parsed configuration.
+    pub config: Config,
+    /// The robot model.
+    pub robot: Robot,
+    /// The task-feasible workspace at the configured resolution.
+    pub workspace: WorkspaceMap,
+}
+
+/// Loads (or takes the built-in) configuration, builds the robot and its workspace, and
+/// refuses a geometry whose camera cannot see anything the arms can harvest (SPEC, Frames).
+pub fn load_validated(path: Option<&std::path::Path>) -> Result<Validated, ConfigError> {
+    let (config, file) = match path {
+        Some(p) => (Config::load(p)?, p.display().to_string()),
+        None => (Config::builtin()?, config::BUILTIN_NAME.to_string()),
+    };
+    let robot = Robot::from_config(&config, &file)?;
+    let workspace = WorkspaceMap::build(&robot, config.workspace.resolution_mm);
+    let s = workspace.summary();
+    if s.task_feasible_visible_l < config.workspace.min_visible_l {
+        return Err(ConfigError::invalid(
+            &file,
+            vec![config::Problem {
+                key: "camera.extrinsics.rotation".into(),
+                message: format!(
+                    "the camera sees {:.2} L of the {:.2} L task-feasible set (need >= {} L, \
+                     workspace.min_visible_l): it would never see a fruit the arms can harvest. \
+                     Point the camera at the arms' workspace (the default looks forward, pitched \
+                     15 deg down: rotation [rot_y_deg: -15, matrix: [[0,0,1],[1,0,0],[0,1,0]]])",
+                    s.task_feasible_visible_l, s.task_feasible_l, config.workspace.min_visible_l
+                ),
+            }],
+        ));
+    }
+    Ok(Validated {
+        config,
+        robot,
+        workspace,
+    })
+}

@@ -1,0 +1,332 @@
+//! `avoharvest`: the companion application's command line.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use nalgebra::Point3;
+use serde_json::json;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use avoharvest::robot::ArmId;
+use avoharvest::workspace::WorkspaceMap;
+use avoharvest::{load_validated, plot};
+
+#[derive(Parser)]
+#[command(
+    name = "avoharvest",
+    version,
+    about = "Companion software for a bimanual avocado-harvesting drone"
+)]
+struct Cli {
+    /// Configuration file (YAML); the built-in config/default.yaml when omitted.
+    #[arg(long, global = true, value_name = "FILE")]
+    config: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Arm {
+    Gripper,
+    Fixer,
+}
+
+impl From<Arm> for ArmId {
+    fn from(a: Arm) -> Self {
+        match a {
+            Arm::Gripper => ArmId::Gripper,
+            Arm::Fixer => ArmId::Fixer,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Validate a configuration file and print a short summary; non-zero exit when it is unusable.
+    CheckConfig {
+        /// The file to check.
+        file: PathBuf,
+        /// Machine-readable output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Forward kinematics: staging-point pose for joint angles.
+    Fk {
+        /// Which arm.
+        #[arg(long, value_enum)]
+        arm: Arm,
+        /// Comma-separated joint angles, e.g. 0.1,-0.2,0.3 (radians unless --deg).
+        #[arg(long, allow_hyphen_values = true)]
+        joints: String,
+        /// Angles are in degrees.
+        #[arg(long)]
+        deg: bool,
+        /// Machine-readable output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Inverse kinematics: collision-free joint angles that put the staging point at a target.
+    Ik {
+        /// Which arm.
+        #[arg(long, value_enum)]
+        arm: Arm,
+        /// Target in the arm base frame, mm: x,y,z.
+        #[arg(long, allow_hyphen_values = true)]
+        target_mm: String,
+        /// Machine-readable output.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Task-feasible workspace analysis: volumes, self-collision, camera coverage.
+    Workspace {
+        /// Voxel edge in mm (overrides workspace.resolution_mm).
+        #[arg(long)]
+        resolution_mm: Option<f64>,
+        /// Machine-readable output.
+        #[arg(long)]
+        json: bool,
+        /// Draw the workspace to this PNG file.
+        #[arg(long, value_name = "FILE.png")]
+        plot: Option<PathBuf>,
+    },
+}
+
+fn parse_list(what: &str, s: &str, allowed: &[usize]) -> Result<Vec<f64>> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| {
+            let t = t.trim();
+            t.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .with_context(|| format!("{what}: '{t}' is not a finite number"))
+        })
+        .collect::<Result<_>>()?;
+    if !allowed.contains(&v.len()) {
+        let want: Vec<String> = allowed.iter().map(|n| n.to_string()).collect();
+        bail!(
+            "{what}: expected {} comma-separated values, got {}",
+            want.join(" or "),
+            v.len()
+        );
+    }
+    Ok(v)
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::CheckConfig { file, json } => check_config(file, json),
+        Command::Fk {
+            arm,
+            joints,
+            deg,
+            json,
+        } => fk(cli.config, arm.into(), &joints, deg, json),
+        Command::Ik {
+            arm,
+            target_mm,
+            json,
+        } => ik(cli.config, arm.into(), &target_mm, json),
+        Command::Workspace {
+            resolution_mm,
+            json,
+            plot: plot_path,
+        } => workspace(cli.config, resolution_mm, json, plot_path),
+    }
+}
+
+fn check_config(file: PathBuf, json: bool) -> Result<()> {
+    let v = load_validated(Some(&file))?;
+    let s = v.workspace.summary();
+    let (h, vf) = v.robot.camera.fov_deg();
+    if json {
+        println!(
+            "{}",
+            json!({"file": file.display().to_string(), "valid": true, "chassis_shapes": v.config.chassis.shapes.len(),
+                   "camera_fov_deg": [h, vf], "workspace": s})
+        );
+    } else {
+        println!("{}: OK", file.display());
+        println!("  arms: gripper 3 DoF, fixer 4 DoF; stowed poses collision-free");
+        println!("  chassis: {} shapes", v.config.chassis.shapes.len());
+        println!("  camera: {:.1} x {:.1} deg field of view", h, vf);
+        println!(
+            "  task-feasible: {:.2} L, {:.2} L of it visible to the camera ({} mm voxels)",
+            s.task_feasible_l, s.task_feasible_visible_l, s.resolution_mm
+        );
+    }
+    Ok(())
+}
+
+fn fk(config: Option<PathBuf>, arm: ArmId, joints: &str, deg: bool, json: bool) -> Result<()> {
+    let n = match arm {
+        ArmId::Gripper => 3,
+        ArmId::Fixer => 4,
+    };
+    let mut q = parse_list("--joints", joints, &[n])?;
+    if deg {
+        q.iter_mut().for_each(|a| *a = a.to_radians());
+    }
+    let v = load_validated(config.as_deref())?;
+    let (t, within) = match arm {
+        ArmId::Gripper => {
+            let q: [f64; 3] = [q[0], q[1], q[2]];
+            (
+                v.robot.gripper.chain().fk(&q),
+                v.robot.gripper.chain().within_limits(&q),
+            )
+        }
+        ArmId::Fixer => {
+            let q: [f64; 4] = [q[0], q[1], q[2], q[3]];
+            (
+                v.robot.fixer.chain().fk(&q),
+                v.robot.fixer.chain().within_limits(&q),
+            )
+        }
+    };
+    let p = t.translation.vector;
+    let r = t.rotation.matrix();
+    let rot: Vec<[f64; 3]> = (0..3).map(|i| [r[(i, 0)], r[(i, 1)], r[(i, 2)]]).collect();
+    if json {
+        println!(
+            "{}",
+            json!({"arm": arm.name(), "joints_rad": q, "position_mm": [p.x, p.y, p.z], "rotation": rot,
+                   "within_limits": within})
+        );
+    } else {
+        println!(
+            "{} staging point: ({:.3}, {:.3}, {:.3}) mm",
+            arm.name(),
+            p.x,
+            p.y,
+            p.z
+        );
+        for row in &rot {
+            println!("  [{:>8.5} {:>8.5} {:>8.5}]", row[0], row[1], row[2]);
+        }
+        if !within {
+            println!("  warning: joints outside the configured limits");
+        }
+    }
+    Ok(())
+}
+
+fn ik(config: Option<PathBuf>, arm: ArmId, target: &str, json: bool) -> Result<()> {
+    let t = parse_list("--target-mm", target, &[3])?;
+    let p = Point3::new(t[0], t[1], t[2]);
+    let v = load_validated(config.as_deref())?;
+    let result = match arm {
+        ArmId::Gripper => v
+            .robot
+            .solve_gripper(&p)
+            .map(|s| (s.q.to_vec(), s.error_mm)),
+        ArmId::Fixer => v.robot.solve_fixer(&p).map(|s| (s.q.to_vec(), s.error_mm)),
+    };
+    match (result, json) {
+        (Ok((q, err)), true) => println!(
+            "{}",
+            json!({"arm": arm.name(), "reachable": true, "joints_rad": q, "error_mm": err})
+        ),
+        (Ok((q, err)), false) => {
+            let deg: Vec<String> = q.iter().map(|a| format!("{:.2}", a.to_degrees())).collect();
+            println!("{} reaches ({}, {}, {}) mm", arm.name(), t[0], t[1], t[2]);
+            println!(
+                "  joints: [{}] deg, position error {:.2e} mm",
+                deg.join(", "),
+                err
+            );
+        }
+        (Err(e), true) => println!(
+            "{}",
+            json!({"arm": arm.name(), "reachable": false, "reason": e.to_string()})
+        ),
+        (Err(e), false) => println!(
+            "{} cannot reach ({}, {}, {}) mm: {e}",
+            arm.name(),
+            t[0],
+            t[1],
+            t[2]
+        ),
+    }
+    Ok(())
+}
+
+fn workspace(
+    config: Option<PathBuf>,
+    res: Option<f64>,
+    json: bool,
+    plot_path: Option<PathBuf>,
+) -> Result<()> {
+    if let Some(r) = res {
+        if !(2.0..=100.0).contains(&r) {
+            bail!("--resolution-mm must be in [2, 100] mm (got {r})");
+        }
+    }
+    let v = load_validated(config.as_deref())?;
+    let map = match res {
+        Some(r) if r != v.config.workspace.resolution_mm => WorkspaceMap::build(&v.robot, r),
+        _ => v.workspace,
+    };
+    let s = map.summary();
+    if let Some(path) = &plot_path {
+        plot::draw_workspace(&map, &v.robot, path)
+            .with_context(|| format!("drawing {}", path.display()))?;
+    }
+    if json {
+        println!("{}", serde_json::to_string(&s)?);
+        return Ok(());
+    }
+    println!(
+        "Workspace at {} mm voxels (built in {:.0} ms)",
+        s.resolution_mm, s.build_ms
+    );
+    println!(
+        "  gripper reach, collision-free: {:>7.2} L",
+        s.gripper_reach_l
+    );
+    println!(
+        "  fixer reach, collision-free:   {:>7.2} L",
+        s.fixer_reach_l
+    );
+    println!(
+        "  task-feasible fruit positions: {:>7.2} L",
+        s.task_feasible_l
+    );
+    println!(
+        "  ... visible to the camera:     {:>7.2} L",
+        s.task_feasible_visible_l
+    );
+    println!(
+        "  lost to chassis collision: {:.1} % (gripper {:.1} %, fixer {:.1} %)",
+        100.0 * s.self_collision_fraction,
+        100.0 * s.gripper_collision_fraction,
+        100.0 * s.fixer_collision_fraction
+    );
+    if let Some(b) = s.best_visible_mm {
+        println!(
+            "  deepest visible task-feasible point: ({:.0}, {:.0}, {:.0}) mm",
+            b[0], b[1], b[2]
+        );
+    }
+    if let Some(p) = plot_path {
+        println!("  figure: {}", p.display());
+    }
+    Ok(())
+}

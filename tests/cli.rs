@@ -1,0 +1,168 @@
+//! The `avoharvest` command line, run as a user would.
+
+use serde_json::Value;
+use std::process::Command;
+
+fn avoharvest(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_avoharvest"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn json(s: &str) -> Value {
+    serde_json::from_str(s).unwrap_or_else(|e| panic!("not JSON ({e}): {s}"))
+}
+
+#[test]
+fn fk_prints_the_zero_pose() {
+    let (rc, out, err) = avoharvest(&["fk", "--arm", "gripper", "--joints", "0,0,0", "--json"]);
+    assert_eq!(rc, 0, "{err}");
+    let v = json(&out);
+    assert_eq!(v["arm"], "gripper");
+    let p: Vec<f64> = v["position_mm"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(
+        (p[0] - 453.0).abs() < 1e-9 && (p[1] - 15.975).abs() < 1e-9 && (p[2] - 116.76).abs() < 1e-9
+    );
+    assert_eq!(v["rotation"].as_array().unwrap().len(), 3);
+}
+
+#[test]
+fn fk_accepts_negative_degrees() {
+    let (rc, out, err) = avoharvest(&[
+        "fk",
+        "--arm",
+        "fixer",
+        "--joints",
+        "-10,20,-30,40",
+        "--deg",
+        "--json",
+    ]);
+    assert_eq!(rc, 0, "{err}");
+    let q = json(&out)["joints_rad"][0].as_f64().unwrap();
+    assert!((q + 10f64.to_radians()).abs() < 1e-12);
+}
+
+#[test]
+fn ik_reports_reachable_and_unreachable_with_exit_zero() {
+    let (rc, out, _) = avoharvest(&[
+        "ik",
+        "--arm",
+        "fixer",
+        "--target-mm",
+        "380,60,-40",
+        "--json",
+    ]);
+    assert_eq!(rc, 0);
+    let v = json(&out);
+    assert_eq!(v["reachable"], true);
+    assert!(v["error_mm"].as_f64().unwrap() < 0.1);
+    assert_eq!(v["joints_rad"].as_array().unwrap().len(), 4);
+
+    let (rc, out, _) = avoharvest(&["ik", "--arm", "gripper", "--target-mm", "900,0,0", "--json"]);
+    assert_eq!(rc, 0);
+    let v = json(&out);
+    assert_eq!(v["reachable"], false);
+    assert!(v["reason"].as_str().unwrap().contains("reach"), "{v}");
+}
+
+#[test]
+fn bad_arguments_exit_non_zero_with_a_message() {
+    for args in [
+        vec!["ik", "--arm", "gripper", "--target-mm", "1,x,3"],
+        vec!["ik", "--arm", "gripper", "--target-mm", "1,2"],
+        vec!["fk", "--arm", "gripper", "--joints", "0,0,0,0"],
+        vec!["fk", "--arm", "elbow", "--joints", "0,0,0"],
+        vec!["workspace", "--resolution-mm", "0.5"],
+    ] {
+        let (rc, out, err) = avoharvest(&args);
+        assert_ne!(rc, 0, "{args:?} should fail");
+        assert!(out.is_empty(), "{args:?} printed to stdout: {out}");
+        assert!(
+            !err.is_empty() && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+}
+
+#[test]
+fn check_config_accepts_the_default_and_refuses_broken_files() {
+    let (rc, out, err) = avoharvest(&["check-config", "config/default.yaml"]);
+    assert_eq!(rc, 0, "{err}");
+    assert!(out.contains("OK") && out.contains("task-feasible"), "{out}");
+
+    let (rc, _, err) = avoharvest(&["check-config", "config/paper-literal-camera.yaml"]);
+    assert_ne!(rc, 0);
+    assert!(err.contains("camera.extrinsics.rotation"), "{err}");
+
+    let dir = std::env::temp_dir().join(format!("avoharvest-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.yaml");
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.yaml"))
+        .unwrap();
+    std::fs::write(
+        &bad,
+        text.replace("resolution_mm: 10", "resolution_mm: [10"),
+    )
+    .unwrap();
+    let (rc, _, err) = avoharvest(&["check-config", bad.to_str().unwrap()]);
+    assert_ne!(rc, 0);
+    assert!(
+        err.contains("bad.yaml:") && !err.contains("panicked"),
+        "{err}"
+    );
+
+    std::fs::write(&bad, text.replace("a_mm: 200.0", "a_mm: -200.0")).unwrap();
+    let (rc, _, err) = avoharvest(&["check-config", bad.to_str().unwrap()]);
+    assert_ne!(rc, 0);
+    assert!(err.contains("arms.gripper.links[2].a_mm"), "{err}");
+
+    let (rc, _, err) = avoharvest(&["check-config", "no/such/file.yaml"]);
+    assert_ne!(rc, 0);
+    assert!(
+        err.contains("no/such/file.yaml") && err.contains("cannot read"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn workspace_reports_json_and_draws_a_png() {
+    let png = std::env::temp_dir().join(format!("avoharvest-ws-{}.png", std::process::id()));
+    let (rc, out, err) = avoharvest(&[
+        "workspace",
+        "--resolution-mm",
+        "20",
+        "--json",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert_eq!(rc, 0, "{err}");
+    let v = json(&out);
+    for k in [
+        "resolution_mm",
+        "gripper_reach_l",
+        "fixer_reach_l",
+        "task_feasible_l",
+        "task_feasible_visible_l",
+        "self_collision_fraction",
+        "build_ms",
+    ] {
+        assert!(v[k].is_number(), "missing {k}: {v}");
+    }
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    assert!(bytes.len() > 10_000);
+    std::fs::remove_file(&png).ok();
+}
