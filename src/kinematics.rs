@@ -372,11 +372,6 @@ impl FixerIk {
         &self.chain
     }
 
-    /// The redundancy-resolution weights.
-    pub fn preference(&self) -> &FixerPreference {
-        &self.pref
-    }
-
     /// The preference score of a configuration (higher is better).
     pub fn score(&self, q: &[f64; 4]) -> f64 {
         let approach = self.approach(q);

@@ -2,15 +2,19 @@
 //!
 //! The robot model follows Zhou et al., "Vision-assisted avocado harvesting with aerial
 //! bimanual manipulation" (UC Riverside); see `../shared/SPEC.md` for the frames and facts used.
-//! Pure algorithms live in [`kinematics`], [`collision`], [`workspace`] and [`camera`];
-//! [`config`] loads and validates the YAML configuration and [`robot`] assembles the model.
+//! Pure algorithms live in [`kinematics`], [`collision`], [`workspace`], [`camera`],
+//! [`frames`], [`state`] and [`clock`]; [`config`] loads and validates the YAML configuration
+//! and [`robot`] assembles the model.
 
 pub mod camera;
+pub mod clock;
 pub mod collision;
 pub mod config;
+pub mod frames;
 pub mod kinematics;
 pub mod plot;
 pub mod robot;
+pub mod state;
 pub mod workspace;
 
 use config::{Config, ConfigError};
@@ -28,15 +32,27 @@ pub struct Validated {
     pub workspace: WorkspaceMap,
 }
 
-/// Loads (or takes the built-in) configuration, builds the robot and its workspace, and
-/// refuses a geometry whose camera cannot see anything the arms can harvest (SPEC, Frames).
-pub fn load_validated(path: Option<&std::path::Path>) -> Result<Validated, ConfigError> {
+/// Loads a configuration file (or the built-in default when `path` is `None`) and builds the
+/// robot model: enough for kinematics questions. Returns the name used in messages too.
+pub fn load_robot(path: Option<&std::path::Path>) -> Result<(Config, Robot, String), ConfigError> {
     let (config, file) = match path {
         Some(p) => (Config::load(p)?, p.display().to_string()),
         None => (Config::builtin()?, config::BUILTIN_NAME.to_string()),
     };
     let robot = Robot::from_config(&config, &file)?;
-    let workspace = WorkspaceMap::build(&robot, config.workspace.resolution_mm);
+    Ok((config, robot, file))
+}
+
+/// Everything [`load_robot`] does, then builds the workspace (at `resolution_mm`, default the
+/// configured one) and refuses a geometry whose camera cannot see anything the arms can
+/// harvest (SPEC, Frames). This is the start-up check of every command that plans harvests.
+pub fn load_validated(
+    path: Option<&std::path::Path>,
+    resolution_mm: Option<f64>,
+) -> Result<Validated, ConfigError> {
+    let (config, robot, file) = load_robot(path)?;
+    let res = resolution_mm.unwrap_or(config.workspace.resolution_mm);
+    let workspace = WorkspaceMap::build(&robot, res);
     let s = workspace.summary();
     if s.task_feasible_visible_l < config.workspace.min_visible_l {
         return Err(ConfigError::invalid(

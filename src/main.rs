@@ -8,8 +8,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use avoharvest::robot::ArmId;
-use avoharvest::workspace::WorkspaceMap;
-use avoharvest::{load_validated, plot};
+use avoharvest::{load_robot, load_validated, plot};
 
 #[derive(Parser)]
 #[command(
@@ -153,7 +152,7 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn check_config(file: PathBuf, json: bool) -> Result<()> {
-    let v = load_validated(Some(&file))?;
+    let v = load_validated(Some(&file), None)?;
     let s = v.workspace.summary();
     let (h, vf) = v.robot.camera.fov_deg();
     if json {
@@ -184,20 +183,20 @@ fn fk(config: Option<PathBuf>, arm: ArmId, joints: &str, deg: bool, json: bool) 
     if deg {
         q.iter_mut().for_each(|a| *a = a.to_radians());
     }
-    let v = load_validated(config.as_deref())?;
+    let (_, robot, _) = load_robot(config.as_deref())?;
     let (t, within) = match arm {
         ArmId::Gripper => {
             let q: [f64; 3] = [q[0], q[1], q[2]];
             (
-                v.robot.gripper.chain().fk(&q),
-                v.robot.gripper.chain().within_limits(&q),
+                robot.gripper.chain().fk(&q),
+                robot.gripper.chain().within_limits(&q),
             )
         }
         ArmId::Fixer => {
             let q: [f64; 4] = [q[0], q[1], q[2], q[3]];
             (
-                v.robot.fixer.chain().fk(&q),
-                v.robot.fixer.chain().within_limits(&q),
+                robot.fixer.chain().fk(&q),
+                robot.fixer.chain().within_limits(&q),
             )
         }
     };
@@ -231,13 +230,10 @@ fn fk(config: Option<PathBuf>, arm: ArmId, joints: &str, deg: bool, json: bool) 
 fn ik(config: Option<PathBuf>, arm: ArmId, target: &str, json: bool) -> Result<()> {
     let t = parse_list("--target-mm", target, &[3])?;
     let p = Point3::new(t[0], t[1], t[2]);
-    let v = load_validated(config.as_deref())?;
+    let (_, robot, _) = load_robot(config.as_deref())?;
     let result = match arm {
-        ArmId::Gripper => v
-            .robot
-            .solve_gripper(&p)
-            .map(|s| (s.q.to_vec(), s.error_mm)),
-        ArmId::Fixer => v.robot.solve_fixer(&p).map(|s| (s.q.to_vec(), s.error_mm)),
+        ArmId::Gripper => robot.solve_gripper(&p).map(|s| (s.q.to_vec(), s.error_mm)),
+        ArmId::Fixer => robot.solve_fixer(&p).map(|s| (s.q.to_vec(), s.error_mm)),
     };
     match (result, json) {
         (Ok((q, err)), true) => println!(
@@ -279,11 +275,8 @@ fn workspace(
             bail!("--resolution-mm must be in [2, 100] mm (got {r})");
         }
     }
-    let v = load_validated(config.as_deref())?;
-    let map = match res {
-        Some(r) if r != v.config.workspace.resolution_mm => WorkspaceMap::build(&v.robot, r),
-        _ => v.workspace,
-    };
+    let v = load_validated(config.as_deref(), res)?;
+    let map = v.workspace;
     let s = map.summary();
     if let Some(path) = &plot_path {
         plot::draw_workspace(&map, &v.robot, path)

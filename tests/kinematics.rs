@@ -1,7 +1,7 @@
 //! Kinematics against the paper: FK golden values, IK round trips, unreachable targets.
 
 use avoharvest::config::Config;
-use avoharvest::kinematics::Unreachable;
+use avoharvest::kinematics::{DhChain, IkSolution, Unreachable};
 use avoharvest::robot::Robot;
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
@@ -144,45 +144,50 @@ fn intermediate_frames_end_at_the_tip() {
     assert!((o1.norm() - 142.0).abs() < 1e-9);
 }
 
-fn random_q<const N: usize>(rng: &mut impl Rng, lim: f64) -> [f64; N] {
-    std::array::from_fn(|_| rng.random_range(-lim..=lim))
+/// Solves FK of `n` seeded random in-limit joint vectors back with `solve`; returns the
+/// solved fraction after checking each solution's error and limits.
+fn round_trip<const N: usize>(
+    name: &str,
+    chain: &DhChain<N>,
+    seed: u64,
+    n: usize,
+    solve: impl Fn(&Point3<f64>) -> Result<IkSolution<N>, Unreachable>,
+) -> f64 {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let lim = std::f64::consts::FRAC_PI_2;
+    let mut ok = 0;
+    for _ in 0..n {
+        let q: [f64; N] = std::array::from_fn(|_| rng.random_range(-lim..=lim));
+        let p = Point3::from(chain.fk(&q).translation.vector);
+        if let Ok(s) = solve(&p) {
+            assert!(
+                s.error_mm < 0.1,
+                "{name}: error {} mm for {q:?}",
+                s.error_mm
+            );
+            assert!(chain.within_limits(&s.q), "{name}: {:?} out of limits", s.q);
+            ok += 1;
+        }
+    }
+    eprintln!("{name} IK round trip: {ok}/{n} solved");
+    ok as f64 / n as f64
 }
 
 #[test]
 fn gripper_ik_round_trips_random_in_limit_joints() {
     let r = robot();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-    let n = 20_000;
-    let mut ok = 0;
-    for _ in 0..n {
-        let q: [f64; 3] = random_q(&mut rng, std::f64::consts::FRAC_PI_2);
-        let p = Point3::from(r.gripper.chain().fk(&q).translation.vector);
-        if let Ok(s) = r.gripper.solve(&p, |_| Ok(())) {
-            assert!(s.error_mm < 0.1, "error {} mm for {q:?}", s.error_mm);
-            assert!(r.gripper.chain().within_limits(&s.q));
-            ok += 1;
-        }
-    }
-    let rate = ok as f64 / n as f64;
+    let rate = round_trip("gripper", r.gripper.chain(), 7, 20_000, |p| {
+        r.gripper.solve(p, |_| Ok(()))
+    });
     assert!(rate >= 0.995, "gripper IK success {rate}");
 }
 
 #[test]
 fn fixer_ik_round_trips_random_in_limit_joints() {
     let r = robot();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-    let n = 5_000;
-    let mut ok = 0;
-    for _ in 0..n {
-        let q: [f64; 4] = random_q(&mut rng, std::f64::consts::FRAC_PI_2);
-        let p = Point3::from(r.fixer.chain().fk(&q).translation.vector);
-        if let Ok(s) = r.fixer.solve(&p, |_| Ok(())) {
-            assert!(s.error_mm < 0.1, "error {} mm for {q:?}", s.error_mm);
-            assert!(r.fixer.chain().within_limits(&s.q));
-            ok += 1;
-        }
-    }
-    let rate = ok as f64 / n as f64;
+    let rate = round_trip("fixer", r.fixer.chain(), 11, 5_000, |p| {
+        r.fixer.solve(p, |_| Ok(()))
+    });
     assert!(rate >= 0.995, "fixer IK success {rate}");
 }
 
@@ -242,6 +247,7 @@ fn harvest_pose_puts_both_arms_on_target() {
     let f = r.fixer.chain().fk(&h.fixer.q).translation.vector;
     assert!((g - fruit.coords).norm() < 0.1);
     assert!((f - (fruit.coords + r.up * 100.0)).norm() < 0.1);
+    assert!((f - h.peduncle_mm.coords).norm() < 0.1);
     assert!(!r.arms_collide(&h.gripper.q, &h.fixer.q));
     assert!(r.chassis_hit_gripper(&h.gripper.q).is_none());
     assert!(r.chassis_hit_fixer(&h.fixer.q).is_none());

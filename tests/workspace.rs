@@ -145,7 +145,7 @@ fn best_visible_point_is_deep_inside_and_harvestable() {
 #[test]
 fn the_paper_literal_camera_is_refused_at_startup() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/paper-literal-camera.yaml");
-    match load_validated(Some(&path)) {
+    match load_validated(Some(&path), Some(20.0)) {
         Err(ConfigError::Invalid { problems, .. }) => {
             assert_eq!(problems[0].key, "camera.extrinsics.rotation");
             assert!(
