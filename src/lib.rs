@@ -12,9 +12,11 @@ pub mod collision;
 pub mod config;
 pub mod frames;
 pub mod kinematics;
+pub mod link;
 pub mod plot;
 pub mod robot;
 pub mod state;
+pub mod tlog;
 pub mod workspace;
 
 use config::{Config, ConfigError};
