@@ -76,3 +76,15 @@ mounting:                       # arm base frame -> UAV body FRD (origin at the 
 workspace:
   resolution_mm: 10
   min_visible_l: 0.5            # refuse a camera that sees less task-feasible volume than this
+
+link:
+  # The flight controller. ArduPilot SITL serves tcp:5760; on the drone e.g. serial:/dev/ttyACM0:921600.
+  fc: tcpout:127.0.0.1:5760
+  system_id: 1                  # until the autopilot's heartbeat is heard, then the autopilot's
+  component_id: 191             # MAV_COMP_ID_ONBOARD_COMPUTER
+  heartbeat_timeout_s: 3.0      # link lost after this long without an autopilot heartbeat
+  stream_rates_hz: { attitude: 50, local_position: 20, global_position: 5, sys_status: 2, extended_sys_state: 2 }
+  setpoint_rate_hz: 10
+  gcs_system_ids: [255]         # QGroundControl and MAVProxy default to 255
+  tlog_dir: logs                # one <start time>.tlog per run
+  params_file: avoharvest-params.yaml

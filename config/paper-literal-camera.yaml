@@ -83,3 +83,14 @@ mounting:                       # arm base frame -> UAV body FRD (origin at the 
 workspace:
   resolution_mm: 10
   min_visible_l: 0.5            # refuse a camera that sees less task-feasible volume than this
+
+link:
+  fc: tcpout:127.0.0.1:5760
+  system_id: 1
+  component_id: 191
+  heartbeat_timeout_s: 3.0
+  stream_rates_hz: { attitude: 50, local_position: 20, global_position: 5, sys_status: 2, extended_sys_state: 2 }
+  setpoint_rate_hz: 10
+  gcs_system_ids: [255]
+  tlog_dir: logs
+  params_file: avoharvest-params.yaml

@@ -9,9 +9,6 @@
 //! The window is short (default 10 s) so that the two clocks' drift (crystals differ by tens of
 //! ppm: < 1 ms over 10 s) stays negligible.
 //!
-//! TIMESYNC round trips give a second, independent estimate: offset = remote time minus the
-//! midpoint of the round trip, with an error of at most half the round-trip time.
-//!
 //! An autopilot reboot makes its clock jump back; the estimator then starts over.
 //! Pure: times are passed in, never read.
 
@@ -32,6 +29,8 @@ pub struct BootClock {
     window_s: f64,
     /// (local arrival s, local - boot s), arrival order.
     samples: VecDeque<(f64, f64)>,
+    /// Sliding-window minimum of the offsets: increasing offsets, arrival order.
+    minima: VecDeque<(f64, f64)>,
     last_boot_s: Option<f64>,
     resets: u32,
 }
@@ -42,6 +41,7 @@ impl BootClock {
         Self {
             window_s,
             samples: VecDeque::new(),
+            minima: VecDeque::new(),
             last_boot_s: None,
             resets: 0,
         }
@@ -55,17 +55,29 @@ impl BootClock {
         // A clock that runs backwards by more than a second is a reboot, not reordering.
         if self.last_boot_s.is_some_and(|b| boot_s < b - 1.0) {
             self.samples.clear();
+            self.minima.clear();
+            self.last_boot_s = None;
             self.resets += 1;
         }
         self.last_boot_s = Some(self.last_boot_s.map_or(boot_s, |b| b.max(boot_s)));
-        self.samples.push_back((local_s, local_s - boot_s));
-        while self
-            .samples
-            .front()
-            .is_some_and(|s| s.0 < local_s - self.window_s)
-        {
+        let sample = (local_s, local_s - boot_s);
+        self.samples.push_back(sample);
+        while self.minima.back().is_some_and(|m| m.1 >= sample.1) {
+            self.minima.pop_back();
+        }
+        self.minima.push_back(sample);
+        let oldest = local_s - self.window_s;
+        while self.samples.front().is_some_and(|s| s.0 < oldest) {
             self.samples.pop_front();
         }
+        while self.minima.front().is_some_and(|s| s.0 < oldest) {
+            self.minima.pop_front();
+        }
+    }
+
+    /// The offset estimate alone, in O(1) (the least-delayed message of the window).
+    pub fn offset_s(&self) -> Option<f64> {
+        self.minima.front().map(|m| m.1)
     }
 
     /// How many times the autopilot's clock was seen to restart.
@@ -89,21 +101,8 @@ impl BootClock {
 
     /// Local time of an autopilot timestamp, with the current estimate.
     pub fn to_local(&self, boot_s: f64) -> Option<f64> {
-        self.offset().map(|o| boot_s + o.offset_s)
+        self.offset_s().map(|o| boot_s + o)
     }
-}
-
-/// Offset from one TIMESYNC round trip: the companion sent at `local_sent_s`, the autopilot
-/// stamped `remote_s` (its boot time), the reply arrived at `local_rx_s`.
-pub fn timesync_offset(local_sent_s: f64, remote_s: f64, local_rx_s: f64) -> Option<Offset> {
-    let rtt = local_rx_s - local_sent_s;
-    if !(rtt >= 0.0 && rtt.is_finite() && remote_s.is_finite()) {
-        return None;
-    }
-    Some(Offset {
-        offset_s: (local_sent_s + local_rx_s) / 2.0 - remote_s,
-        error_bound_s: rtt / 2.0,
-    })
 }
 
 #[cfg(test)]
@@ -126,8 +125,18 @@ mod tests {
         }
         let o = c.offset().unwrap();
         assert!((o.offset_s - (true_offset + 0.001)).abs() < 1e-9, "{o:?}");
+        assert_eq!(c.offset_s(), Some(o.offset_s));
         assert!(o.error_bound_s > 0.003 && o.error_bound_s < 0.01, "{o:?}");
         assert!((c.to_local(5.0).unwrap() - 1005.001).abs() < 1e-9);
+    }
+
+    #[test]
+    fn old_minima_leave_the_window() {
+        let mut c = BootClock::new(1.5);
+        c.observe(0.0, 10.0); // offset 10.0, the best so far
+        c.observe(0.5, 10.6); // 10.1
+        c.observe(1.6, 11.8); // 10.2; the first sample is now older than 1.5 s
+        assert!((c.offset_s().unwrap() - 10.1).abs() < 1e-9);
     }
 
     #[test]
@@ -135,14 +144,8 @@ mod tests {
         let mut c = BootClock::new(10.0);
         c.observe(100.0, 200.0);
         c.observe(0.5, 200.6);
+        c.observe(0.52, 200.62);
         assert_eq!(c.resets(), 1);
         assert!((c.offset().unwrap().offset_s - 200.1).abs() < 1e-9);
-    }
-
-    #[test]
-    fn timesync_uses_the_round_trip_midpoint() {
-        let o = timesync_offset(10.0, 3.0, 10.004).unwrap();
-        assert!((o.offset_s - 7.002).abs() < 1e-12 && (o.error_bound_s - 0.002).abs() < 1e-12);
-        assert_eq!(timesync_offset(10.0, 3.0, 9.0), None);
     }
 }

@@ -31,6 +31,50 @@ pub struct Config {
     pub mounting: FrameConfig,
     /// Task-feasible workspace analysis.
     pub workspace: WorkspaceConfig,
+    /// The flight-controller link.
+    pub link: LinkConfig,
+}
+
+/// The flight-controller link and the ground-station side of the companion.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkConfig {
+    /// Connection string: serial:PORT:BAUD, udpin:, udpout:, tcpout:, tcpin:HOST:PORT.
+    pub fc: String,
+    /// System id used until the autopilot's heartbeat is heard (then the autopilot's).
+    pub system_id: u8,
+    /// The companion's component id (MAV_COMP_ID_ONBOARD_COMPUTER = 191).
+    pub component_id: u8,
+    /// Link lost after this long without an autopilot heartbeat (s).
+    pub heartbeat_timeout_s: f64,
+    /// Telemetry rates requested from the autopilot.
+    pub stream_rates_hz: StreamRates,
+    /// Position setpoints per second while the companion is in control.
+    pub setpoint_rate_hz: f64,
+    /// Ground-station system ids whose commands are accepted.
+    pub gcs_system_ids: Vec<u8>,
+    /// Folder for `.tlog` files (one per run); none = no log.
+    #[serde(default)]
+    pub tlog_dir: Option<String>,
+    /// Where operator-set parameters are kept; none = defaults every start.
+    #[serde(default)]
+    pub params_file: Option<String>,
+}
+
+/// Requested telemetry rates (Hz).
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StreamRates {
+    /// ATTITUDE.
+    pub attitude: f64,
+    /// LOCAL_POSITION_NED.
+    pub local_position: f64,
+    /// GLOBAL_POSITION_INT.
+    pub global_position: f64,
+    /// SYS_STATUS.
+    pub sys_status: f64,
+    /// EXTENDED_SYS_STATE.
+    pub extended_sys_state: f64,
 }
 
 /// Both arms and how they cooperate.
@@ -58,7 +102,7 @@ pub struct ArmConfig {
     /// Position of the first joint's frame in the arm base frame (mm); the paper's `Trans_z(±l)`.
     pub base_mm: [f64; 3],
     /// DH rows, first joint first.
-    pub links: Vec<LinkConfig>,
+    pub links: Vec<DhRowConfig>,
     /// Radius of the sphere around the staging point that stands for the end-effector (mm).
     pub end_effector_radius_mm: f64,
     /// Stowed ("home") joint angles (deg); must be within limits and collision-free.
@@ -68,7 +112,7 @@ pub struct ArmConfig {
 /// One DH row: `A = Rot_z(theta) Trans_z(d) Trans_x(a) Rot_x(alpha)`.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
-pub struct LinkConfig {
+pub struct DhRowConfig {
     /// Link length (mm).
     pub a_mm: f64,
     /// Link offset (mm).
@@ -420,6 +464,7 @@ impl Config {
             );
         }
         v.non_negative("workspace.min_visible_l", w.min_visible_l);
+        validate_link(&mut v, &self.link);
         v.problems
     }
 }
@@ -495,6 +540,73 @@ fn validate_arm(v: &mut Validator, key: &str, arm: &ArmConfig, alphas: &[f64], z
                 );
             }
         }
+    }
+}
+
+fn validate_link(v: &mut Validator, l: &LinkConfig) {
+    if let Err(e) = l.fc.parse::<crate::link::address::LinkAddress>() {
+        v.problem("link.fc", e.to_string());
+    }
+    if l.system_id == 0 {
+        v.problem("link.system_id", "must be 1..=255 (0 is broadcast)");
+    }
+    if l.component_id == 0 || l.component_id == 1 {
+        v.problem(
+            "link.component_id",
+            format!(
+                "{} is broadcast or the autopilot; the companion uses 191",
+                l.component_id
+            ),
+        );
+    }
+    if !(0.5..=30.0).contains(&l.heartbeat_timeout_s) {
+        v.problem(
+            "link.heartbeat_timeout_s",
+            format!(
+                "must be in [0.5, 30] s (got {}); 3 s is usual",
+                l.heartbeat_timeout_s
+            ),
+        );
+    }
+    let r = &l.stream_rates_hz;
+    if !(r.attitude >= 50.0 && r.attitude <= 400.0) {
+        v.problem(
+            "link.stream_rates_hz.attitude",
+            format!(
+                "must be in [50, 400] Hz (got {}): pose interpolation at capture time needs it",
+                r.attitude
+            ),
+        );
+    }
+    if !(r.local_position >= 20.0 && r.local_position <= 200.0) {
+        v.problem(
+            "link.stream_rates_hz.local_position",
+            format!("must be in [20, 200] Hz (got {})", r.local_position),
+        );
+    }
+    for (k, x) in [
+        ("global_position", r.global_position),
+        ("sys_status", r.sys_status),
+        ("extended_sys_state", r.extended_sys_state),
+    ] {
+        if !(x > 0.0 && x <= 100.0) {
+            v.problem(
+                format!("link.stream_rates_hz.{k}"),
+                format!("must be in (0, 100] Hz (got {x})"),
+            );
+        }
+    }
+    if !(10.0..=50.0).contains(&l.setpoint_rate_hz) {
+        v.problem(
+            "link.setpoint_rate_hz",
+            format!(
+                "must be in [10, 50] Hz (got {}); offboard control needs >= 10 Hz",
+                l.setpoint_rate_hz
+            ),
+        );
+    }
+    if l.gcs_system_ids.is_empty() || l.gcs_system_ids.contains(&0) {
+        v.problem("link.gcs_system_ids", "list the ground stations' system ids (1..=255), e.g. [255] for QGroundControl and MAVProxy");
     }
 }
 

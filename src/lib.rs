@@ -13,6 +13,7 @@ pub mod config;
 pub mod frames;
 pub mod kinematics;
 pub mod link;
+pub mod params;
 pub mod plot;
 pub mod robot;
 pub mod state;

@@ -76,6 +76,16 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Run the companion service: link to the flight controller, answer the ground station.
+    /// Ctrl-C stops commanding, stows the arms and exits.
+    Run {
+        /// Flight-controller connection (overrides link.fc), e.g. serial:/dev/ttyACM0:921600.
+        #[arg(long, value_name = "CONNECTION")]
+        fc: Option<String>,
+        /// Write the telemetry log here (overrides link.tlog_dir).
+        #[arg(long, value_name = "PATH")]
+        tlog: Option<PathBuf>,
+    },
     /// Task-feasible workspace analysis: volumes, self-collision, camera coverage.
     Workspace {
         /// Voxel edge in mm (overrides workspace.resolution_mm).
@@ -148,6 +158,7 @@ fn run(cli: Cli) -> Result<()> {
             json,
             plot: plot_path,
         } => workspace(cli.config, resolution_mm, json, plot_path),
+        Command::Run { fc, tlog } => run_service(cli.config, fc, tlog),
     }
 }
 
@@ -322,4 +333,67 @@ fn workspace(
         println!("  figure: {}", p.display());
     }
     Ok(())
+}
+
+fn run_service(config: Option<PathBuf>, fc: Option<String>, tlog: Option<PathBuf>) -> Result<()> {
+    let mut v = load_validated(config.as_deref(), None)?;
+    let source = config
+        .as_ref()
+        .map_or(avoharvest::config::BUILTIN_NAME.to_string(), |p| {
+            p.display().to_string()
+        });
+    if let Some(fc) = fc {
+        fc.parse::<avoharvest::link::address::LinkAddress>()
+            .context("--fc")?;
+        v.config.link.fc = fc;
+    }
+    let link_cfg = v.config.link.clone();
+    let params = match &link_cfg.params_file {
+        Some(f) => avoharvest::params::Params::load(std::path::Path::new(f))?,
+        None => avoharvest::params::Params::defaults(),
+    };
+    let tlog_path = tlog.or_else(|| {
+        link_cfg.tlog_dir.as_ref().map(|d| {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            PathBuf::from(d).join(format!("avoharvest-{secs}.tlog"))
+        })
+    });
+    let tlog = tlog_path
+        .as_deref()
+        .map(avoharvest::tlog::TlogWriter::create)
+        .transpose()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    rt.block_on(async move {
+        // No camera and no arm servos are driven by this build yet: harvest starts are
+        // answered with a clear refusal by the link itself.
+        let link = avoharvest::link::companion::start(&link_cfg, params, tlog, None).await?;
+        eprintln!("avoharvest: config {source}, flight controller {}", link_cfg.fc);
+        if let Some(p) = &tlog_path {
+            eprintln!("avoharvest: logging every packet to {}", p.display());
+        }
+        eprintln!("avoharvest: no camera or arm servos attached; harvest starts will be refused. Ctrl-C stops.");
+        let mut events = link.events();
+        loop {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => break,
+                e = events.recv() => match e {
+                    Ok(e) => eprintln!("avoharvest: {e:?}"),
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                    Err(_) => break,
+                },
+            }
+        }
+        let _ = link.release_control();
+        eprintln!("avoharvest: stopping: setpoints stopped, arms stowed (no servos attached), log flushed");
+        drop(link);
+        // Let the link task see the last handle go and flush the log.
+        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+        Ok::<(), anyhow::Error>(())
+    })
 }

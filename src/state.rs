@@ -242,6 +242,11 @@ impl VehicleState {
         self.position.at(t, self.max_extrapolation_s)
     }
 
+    /// The newest position sample.
+    pub fn latest_position(&self) -> Option<PositionSample> {
+        self.position.buf.back().copied()
+    }
+
     /// The full pose at `t`.
     pub fn pose_at(&self, t: f64) -> Result<VehiclePose, StateError> {
         Ok(VehiclePose {

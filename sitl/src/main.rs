@@ -1,9 +1,10 @@
-//! `avoharvest-sitl`: the simulated world the companion is flown against (mock autopilot,
-//! orchard, RGB-D camera, LX-16A servos). This crate is the shell the simulator grows in; it
-//! already links the companion's robot model, which the simulator reuses.
+//! `avoharvest-sitl`: runs parts of the simulated world as processes.
 
-use clap::Parser;
-use std::process::ExitCode;
+use anyhow::{Context, Result};
+use avoharvest::link::address::LinkAddress;
+use avoharvest::link::flavour::Flavour;
+use avoharvest_sitl::autopilot::{self, AutopilotConfig};
+use clap::{Parser, Subcommand, ValueEnum};
 
 #[derive(Parser)]
 #[command(
@@ -11,18 +12,86 @@ use std::process::ExitCode;
     version,
     about = "AvoHarvest software-in-the-loop simulator"
 )]
-struct Cli {}
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
 
-fn main() -> ExitCode {
-    let _ = Cli::parse();
-    match avoharvest::config::Config::builtin() {
-        Ok(_) => {
-            eprintln!("avoharvest-sitl: no simulator commands exist yet (mock autopilot, orchard, camera and servos are planned)");
-            ExitCode::from(2)
-        }
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
+#[derive(Clone, Copy, ValueEnum)]
+enum Stack {
+    Ardupilot,
+    Px4,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// A mock ArduCopter (or PX4) autopilot with a simulated multicopter.
+    Autopilot {
+        /// Flight stack to imitate.
+        #[arg(long, value_enum, default_value = "ardupilot")]
+        flavour: Stack,
+        /// Where the companion connects (the autopilot listens here).
+        #[arg(long, default_value = "tcpin:127.0.0.1:5760")]
+        companion: String,
+        /// Where ground stations listen ("none" for no GCS link).
+        #[arg(long, default_value = "udpout:127.0.0.1:14550")]
+        gcs: String,
+        /// Seed of wind and packet loss.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Packet loss on the companion link (0..1).
+        #[arg(long, default_value_t = 0.0)]
+        loss: f64,
+        /// Extra one-way latency on the companion link (ms).
+        #[arg(long, default_value_t = 0)]
+        latency_ms: u64,
+    },
+}
+
+#[tokio::main]
+async fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match Cli::parse().command {
+        Command::Autopilot {
+            flavour,
+            companion,
+            gcs,
+            seed,
+            loss,
+            latency_ms,
+        } => {
+            let companion: LinkAddress = companion.parse()?;
+            let gcs = if gcs == "none" {
+                None
+            } else {
+                Some(gcs.parse::<LinkAddress>()?)
+            };
+            if !(0.0..=1.0).contains(&loss) {
+                anyhow::bail!("--loss must be in [0, 1] (got {loss})");
+            }
+            let flavour = match flavour {
+                Stack::Ardupilot => Flavour::ArduPilot,
+                Stack::Px4 => Flavour::Px4,
+            };
+            let mut cfg = AutopilotConfig::new(flavour, companion.clone());
+            cfg.gcs = gcs;
+            cfg.seed = seed;
+            let h = autopilot::spawn(cfg)
+                .await
+                .context("starting the mock autopilot")?;
+            h.set_faults(autopilot::Faults {
+                loss,
+                latency_ms,
+                cut: false,
+            });
+            eprintln!("mock {flavour:?} autopilot: companion link {companion}; Ctrl-C stops it");
+            tokio::signal::ctrl_c().await?;
+            Ok(())
         }
     }
 }

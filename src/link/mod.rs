@@ -1,6 +1,9 @@
-//! The flight-controller link: how the companion reaches the autopilot and what it tracks
-//! about the conversation. Pure parts so far: connection addresses and the command
-//! retry/acknowledgement state machine; the tokio transport builds on them.
+//! The flight-controller link: connection addresses, byte transports, MAVLink framing, the
+//! command retry state machine, autopilot flavours, and the companion service built on them.
 
 pub mod address;
+pub mod codec;
 pub mod command;
+pub mod companion;
+pub mod flavour;
+pub mod transport;

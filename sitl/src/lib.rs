@@ -1,0 +1,7 @@
+//! The simulated world the AvoHarvest companion is flown against: a mock autopilot with a
+//! multicopter model (this crate grows the orchard, camera and servos next). It reuses the
+//! companion's own link code (addresses, transports, framing), so both ends speak the same
+//! bytes over real sockets.
+
+pub mod autopilot;
+pub mod multicopter;

@@ -1,0 +1,536 @@
+//! The companion's link against the mock autopilot, over real loopback sockets.
+
+use avoharvest::config::{Config, LinkConfig};
+use avoharvest::link::codec::{decode, encode};
+use avoharvest::link::companion::{self, Event, LinkHandle, OperatorRequest};
+use avoharvest::link::flavour::Flavour;
+use avoharvest::params::Params;
+use avoharvest::tlog::TlogWriter;
+use avoharvest_sitl::autopilot::{self, AutopilotConfig, AutopilotHandle, Faults};
+use mavlink::dialects::ardupilotmega::{self as apm, MavCmd, MavMessage, MavResult};
+use mavlink::MavHeader;
+use nalgebra::Vector3;
+use std::time::Duration;
+use tokio::net::UdpSocket;
+use tokio::sync::{broadcast, mpsc};
+use tokio::time::{sleep, timeout, Instant};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn link_cfg(port: u16) -> LinkConfig {
+    let mut c = Config::builtin().unwrap().link;
+    c.fc = format!("tcpout:127.0.0.1:{port}");
+    c.heartbeat_timeout_s = 1.5;
+    c.tlog_dir = None;
+    c.params_file = None;
+    c
+}
+
+struct Rig {
+    mock: AutopilotHandle,
+    link: LinkHandle,
+    gcs: Option<UdpSocket>,
+}
+
+async fn rig(
+    flavour: Flavour,
+    legacy: bool,
+    with_gcs: bool,
+    operator: Option<mpsc::Sender<OperatorRequest>>,
+) -> Rig {
+    let port = free_port();
+    let mut cfg = AutopilotConfig::new(flavour, format!("tcpin:127.0.0.1:{port}").parse().unwrap());
+    cfg.message_interval_supported = !legacy;
+    let gcs = if with_gcs {
+        let s = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        cfg.gcs = Some(
+            format!("udpout:{}", s.local_addr().unwrap())
+                .parse()
+                .unwrap(),
+        );
+        Some(s)
+    } else {
+        None
+    };
+    let mock = autopilot::spawn(cfg).await.unwrap();
+    let link = companion::start(&link_cfg(port), Params::defaults(), None, operator)
+        .await
+        .unwrap();
+    wait_until(5.0, || link.status().link_up).await;
+    Rig { mock, link, gcs }
+}
+
+async fn wait_until(secs: f64, mut f: impl FnMut() -> bool) {
+    let end = Instant::now() + Duration::from_secs_f64(secs);
+    while !f() {
+        assert!(Instant::now() < end, "condition not met within {secs} s");
+        sleep(Duration::from_millis(20)).await;
+    }
+}
+
+async fn next_event(
+    rx: &mut broadcast::Receiver<Event>,
+    secs: f64,
+    want: impl Fn(&Event) -> bool,
+) -> Event {
+    timeout(Duration::from_secs_f64(secs), async {
+        loop {
+            match rx.recv().await {
+                Ok(e) if want(&e) => return e,
+                Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => {}
+                Err(e) => panic!("event channel: {e}"),
+            }
+        }
+    })
+    .await
+    .expect("event did not arrive in time")
+}
+
+/// Arms, takes off to 5 m and hands control to the companion, holding where it is.
+async fn airborne_in_control(r: &Rig) {
+    let f = r.mock.flavour();
+    if f == Flavour::ArduPilot {
+        r.link.set_mode(f.offboard_mode()).await.unwrap();
+    }
+    r.link.arm().await.unwrap();
+    r.link.takeoff(5.0).await.unwrap();
+    wait_until(15.0, || r.mock.state().pos.z < -4.8).await;
+    let p = r.link.latest_position().unwrap().ned_m;
+    r.link.take_control(p, 0.0).await.unwrap();
+    wait_until(2.0, || r.link.status().in_control).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn learns_identity_and_gets_the_requested_streams() {
+    let r = rig(Flavour::ArduPilot, false, false, None).await;
+    let s = r.link.status();
+    assert_eq!(
+        (s.system_id, s.flavour),
+        (Some(1), Some(Flavour::ArduPilot))
+    );
+    // Nothing is streamed until asked; then every stream runs near its rate.
+    wait_until(8.0, || {
+        let s = r.link.status();
+        s.rates_hz
+            .iter()
+            .any(|(n, hz)| *n == "ATTITUDE" && *hz >= 45.0)
+            && s.rates_hz
+                .iter()
+                .any(|(n, hz)| *n == "LOCAL_POSITION_NED" && *hz >= 18.0)
+    })
+    .await;
+    assert_eq!(r.mock.state().stream_hz.len(), 5);
+    assert!(!r.link.status().legacy_streams);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn falls_back_to_request_data_stream() {
+    let r = rig(Flavour::ArduPilot, true, false, None).await;
+    wait_until(8.0, || r.link.status().legacy_streams).await;
+    wait_until(8.0, || {
+        r.link
+            .status()
+            .rates_hz
+            .iter()
+            .any(|(n, hz)| *n == "ATTITUDE" && *hz >= 45.0)
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn re_requests_streams_a_ground_station_reset() {
+    let r = rig(Flavour::ArduPilot, false, false, None).await;
+    wait_until(8.0, || r.mock.state().stream_hz.len() == 5).await;
+    let before = r.link.status().stream_requests;
+    r.mock.reset_streams();
+    wait_until(10.0, || {
+        r.link.status().stream_requests > before && r.mock.state().stream_hz.len() == 5
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn flies_guided_and_repositions_with_a_bounded_step() {
+    let r = rig(Flavour::ArduPilot, false, false, None).await;
+    airborne_in_control(&r).await;
+    // 3 m asked, AVO_STEP_MAX = 1 m flown.
+    let rep = r
+        .link
+        .reposition(Vector3::new(3.0, 0.0, 0.0), 0.0, 20.0)
+        .await
+        .unwrap();
+    assert!((rep.applied_m.norm() - 1.0).abs() < 1e-9, "{rep:?}");
+    assert!(rep.residual_m.norm() <= 0.05, "{rep:?}");
+    assert!(r.mock.state().setpoints > 20);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_cut_is_detected_setpoints_stop_and_control_does_not_resume() {
+    let r = rig(Flavour::ArduPilot, false, false, None).await;
+    airborne_in_control(&r).await;
+    let mut ev = r.link.events();
+    let cut_at = Instant::now();
+    r.mock.set_faults(Faults {
+        cut: true,
+        ..Faults::default()
+    });
+    next_event(&mut ev, 3.0, |e| *e == Event::LinkLost).await;
+    let detected = cut_at.elapsed().as_secs_f64();
+    assert!(detected <= 1.5 + 1.2, "detected after {detected} s");
+    assert!(!r.link.status().in_control);
+    r.mock.set_faults(Faults::default());
+    next_event(&mut ev, 3.0, |e| matches!(e, Event::Connected { .. })).await;
+    let n = r.mock.state().setpoints;
+    sleep(Duration::from_millis(800)).await;
+    assert_eq!(
+        r.mock.state().setpoints,
+        n,
+        "setpoints resumed without an operator command"
+    );
+    assert!(!r.link.status().in_control);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pilot_mode_change_stops_commanding_within_100_ms() {
+    let r = rig(Flavour::ArduPilot, false, false, None).await;
+    airborne_in_control(&r).await;
+    let mut ev = r.link.events();
+    let loiter = Flavour::ArduPilot.hold_mode();
+    r.mock.pilot_mode(loiter);
+    next_event(&mut ev, 3.0, |e| matches!(e, Event::PilotTakeover { .. })).await;
+    sleep(Duration::from_millis(300)).await;
+    let s = r.mock.state();
+    let hb = s
+        .mode_heartbeats_s
+        .iter()
+        .rev()
+        .find(|(m, _)| *m == loiter)
+        .unwrap()
+        .1;
+    let last = s.last_setpoint_s.unwrap();
+    assert!(
+        last - hb <= 0.1,
+        "last setpoint {:.3} s after the mode heartbeat",
+        last - hb
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn low_battery_stops_commanding() {
+    let r = rig(Flavour::ArduPilot, false, false, None).await;
+    airborne_in_control(&r).await;
+    let mut ev = r.link.events();
+    r.mock.set_battery(20.0);
+    next_event(&mut ev, 3.0, |e| {
+        matches!(e, Event::LowBattery { percent: 20 })
+    })
+    .await;
+    assert!(!r.link.status().in_control);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hover_guard_reports_drift() {
+    let r = rig(Flavour::ArduPilot, false, false, None).await;
+    airborne_in_control(&r).await;
+    let mut ev = r.link.events();
+    let p = r.link.latest_position().unwrap().ned_m;
+    // A GPS glitch moves the estimate 30 cm: more than AVO_HOVER_TOL.
+    r.link.hover_guard(Some(p)).unwrap();
+    r.mock.gps_glitch(Vector3::new(0.3, 0.0, 0.0), 2.0);
+    match next_event(&mut ev, 3.0, |e| matches!(e, Event::HoverDrift { .. })).await {
+        Event::HoverDrift { drift_m } => assert!(drift_m > 0.05),
+        _ => unreachable!(),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn px4_offboard_needs_setpoints_first_and_commands_survive_loss_and_latency() {
+    let r = rig(Flavour::Px4, false, false, None).await;
+    // Switching to OFFBOARD without setpoints streaming is refused, as PX4 does.
+    let err = r
+        .link
+        .set_mode(Flavour::Px4.offboard_mode())
+        .await
+        .unwrap_err();
+    assert!(err.to_string().contains("DENIED"), "{err}");
+    r.mock.set_faults(Faults {
+        loss: 0.2,
+        latency_ms: 150,
+        cut: false,
+    });
+    airborne_in_control(&r).await;
+    assert!(Flavour::Px4.is_offboard(r.mock.state().custom_mode));
+    // Stopping the setpoints trips PX4's offboard-loss failsafe.
+    r.link.release_control().unwrap();
+    wait_until(3.0, || {
+        r.mock.state().custom_mode == Flavour::Px4.hold_mode()
+    })
+    .await;
+}
+
+async fn gcs_send(sock: &UdpSocket, to: std::net::SocketAddr, sysid: u8, msg: &MavMessage) {
+    let h = MavHeader {
+        system_id: u32::from(sysid),
+        component_id: 190,
+        sequence: 0,
+    };
+    sock.send_to(&encode(h, msg), to).await.unwrap();
+}
+
+/// Receives from the mock's GCS link until `want` matches; returns it and the mock's address.
+async fn gcs_recv<T>(
+    sock: &UdpSocket,
+    secs: f64,
+    mut want: impl FnMut(&MavHeader, &MavMessage) -> Option<T>,
+) -> (T, std::net::SocketAddr) {
+    let mut buf = vec![0u8; 2048];
+    timeout(Duration::from_secs_f64(secs), async {
+        loop {
+            let (n, from) = sock.recv_from(&mut buf).await.unwrap();
+            if let Ok((h, m)) = decode(&buf[..n]) {
+                if let Some(t) = want(&h, &m) {
+                    return (t, from);
+                }
+            }
+        }
+    })
+    .await
+    .expect("expected message did not arrive")
+}
+
+fn command(cmd: MavCmd, p1: f32, p2: f32) -> MavMessage {
+    MavMessage::COMMAND_LONG(apm::COMMAND_LONG_DATA {
+        param1: p1,
+        param2: p2,
+        command: cmd,
+        target_system: 1,
+        target_component: 191,
+        ..Default::default()
+    })
+}
+
+fn ack_for(cmd: MavCmd) -> impl FnMut(&MavHeader, &MavMessage) -> Option<MavResult> {
+    move |h, m| match m {
+        MavMessage::COMMAND_ACK(a) if h.component_id == 191 && a.command as u32 == cmd as u32 => {
+            Some(a.result)
+        }
+        _ => None,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ground_station_commands_are_answered_through_the_autopilot() {
+    let (op_tx, mut op_rx) = mpsc::channel(4);
+    let r = rig(Flavour::ArduPilot, false, true, Some(op_tx)).await;
+    let gcs = r.gcs.as_ref().unwrap();
+    // The GCS sees the companion's heartbeat routed by the autopilot.
+    let (_, mock_addr) = gcs_recv(gcs, 3.0, |h, m| match m {
+        MavMessage::HEARTBEAT(hb)
+            if h.component_id == 191 && hb.mavtype == apm::MavType::MAV_TYPE_ONBOARD_CONTROLLER =>
+        {
+            Some(())
+        }
+        _ => None,
+    })
+    .await;
+    // Start: the engine accepts, the GCS sees IN_PROGRESS, then ACCEPTED.
+    tokio::spawn(async move {
+        if let Some(req) = op_rx.recv().await {
+            assert_eq!((req.mission, req.max_fruits), (0, 3));
+            let _ = req
+                .reply
+                .send((MavResult::MAV_RESULT_ACCEPTED, "harvest started".into()));
+        }
+    });
+    gcs_send(
+        gcs,
+        mock_addr,
+        255,
+        &command(MavCmd::MAV_CMD_USER_1, 0.0, 3.0),
+    )
+    .await;
+    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_1)).await;
+    assert_eq!(res, MavResult::MAV_RESULT_IN_PROGRESS);
+    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_1)).await;
+    assert_eq!(res, MavResult::MAV_RESULT_ACCEPTED);
+    // Abort.
+    let mut ev = r.link.events();
+    gcs_send(
+        gcs,
+        mock_addr,
+        255,
+        &command(MavCmd::MAV_CMD_USER_2, 0.0, 0.0),
+    )
+    .await;
+    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_2)).await;
+    assert_eq!(res, MavResult::MAV_RESULT_ACCEPTED);
+    next_event(&mut ev, 2.0, |e| *e == Event::Abort).await;
+    // A system that is not a configured ground station is refused, not ignored.
+    gcs_send(
+        gcs,
+        mock_addr,
+        42,
+        &command(MavCmd::MAV_CMD_USER_1, 0.0, 0.0),
+    )
+    .await;
+    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_1)).await;
+    assert_eq!(res, MavResult::MAV_RESULT_DENIED);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_camera_or_servos_a_start_is_denied_with_a_reason() {
+    let r = rig(Flavour::ArduPilot, false, true, None).await;
+    let gcs = r.gcs.as_ref().unwrap();
+    let (_, mock_addr) = gcs_recv(gcs, 3.0, |h, _| (h.component_id == 1).then_some(())).await;
+    gcs_send(
+        gcs,
+        mock_addr,
+        255,
+        &command(MavCmd::MAV_CMD_USER_1, 0.0, 0.0),
+    )
+    .await;
+    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_1)).await;
+    assert_eq!(res, MavResult::MAV_RESULT_DENIED);
+    let (text, _) = gcs_recv(gcs, 3.0, |h, m| match m {
+        MavMessage::STATUSTEXT(t) if h.component_id == 191 => Some(
+            t.text
+                .to_str()
+                .unwrap_or("")
+                .trim_end_matches('\0')
+                .to_string(),
+        ),
+        _ => None,
+    })
+    .await;
+    assert!(text.contains("cannot harvest"), "{text}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn parameters_list_set_and_refuse() {
+    let r = rig(Flavour::ArduPilot, false, true, None).await;
+    let gcs = r.gcs.as_ref().unwrap();
+    let (_, mock_addr) = gcs_recv(gcs, 3.0, |h, _| (h.component_id == 1).then_some(())).await;
+    gcs_send(
+        gcs,
+        mock_addr,
+        255,
+        &MavMessage::PARAM_REQUEST_LIST(apm::PARAM_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 191,
+        }),
+    )
+    .await;
+    let mut seen = std::collections::BTreeSet::new();
+    let n = avoharvest::params::SPECS.len();
+    while seen.len() < n {
+        let (i, _) = gcs_recv(gcs, 3.0, |h, m| match m {
+            MavMessage::PARAM_VALUE(p) if h.component_id == 191 => Some(p.param_index),
+            _ => None,
+        })
+        .await;
+        seen.insert(i);
+    }
+    let set = |v: f32| {
+        MavMessage::PARAM_SET(apm::PARAM_SET_DATA {
+            param_value: v,
+            target_system: 1,
+            target_component: 191,
+            param_id: "AVO_HOVER_TOL".into(),
+            param_type: apm::MavParamType::MAV_PARAM_TYPE_REAL32,
+        })
+    };
+    let value_of_hover_tol = |h: &MavHeader, m: &MavMessage| match m {
+        MavMessage::PARAM_VALUE(p)
+            if h.component_id == 191
+                && p.param_id
+                    .to_str()
+                    .unwrap_or("")
+                    .starts_with("AVO_HOVER_TOL") =>
+        {
+            Some(p.param_value)
+        }
+        _ => None,
+    };
+    gcs_send(gcs, mock_addr, 255, &set(0.1)).await;
+    let (v, _) = gcs_recv(gcs, 3.0, value_of_hover_tol).await;
+    assert!((v - 0.1).abs() < 1e-6);
+    assert_eq!(
+        r.link.params().lock().unwrap().get("AVO_HOVER_TOL"),
+        Some(0.1)
+    );
+    // Out of range: the unchanged value comes back.
+    gcs_send(gcs, mock_addr, 255, &set(9.0)).await;
+    let (v, _) = gcs_recv(gcs, 3.0, value_of_hover_tol).await;
+    assert!((v - 0.1).abs() < 1e-6);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn long_status_text_is_chunked_and_everything_is_in_the_tlog() {
+    let port = free_port();
+    let s = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let mut cfg = AutopilotConfig::new(
+        Flavour::ArduPilot,
+        format!("tcpin:127.0.0.1:{port}").parse().unwrap(),
+    );
+    cfg.gcs = Some(
+        format!("udpout:{}", s.local_addr().unwrap())
+            .parse()
+            .unwrap(),
+    );
+    let _mock = autopilot::spawn(cfg).await.unwrap();
+    let dir = std::env::temp_dir().join(format!("avoharvest-link-tlog-{}", std::process::id()));
+    let path = dir.join("run.tlog");
+    let tlog = TlogWriter::create(&path).unwrap();
+    let link = companion::start(&link_cfg(port), Params::defaults(), Some(tlog), None)
+        .await
+        .unwrap();
+    wait_until(5.0, || link.status().link_up).await;
+    let long = "AvoHarvest: this message is longer than fifty bytes and must arrive in two chunks";
+    link.status_text(apm::MavSeverity::MAV_SEVERITY_INFO, long)
+        .unwrap();
+    let mut chunks = Vec::new();
+    while chunks.len() < 2 {
+        let (c, _) = gcs_recv(&s, 3.0, |h, m| match m {
+            MavMessage::STATUSTEXT(t) if h.component_id == 191 => Some((
+                t.id,
+                t.chunk_seq,
+                t.text
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_string(),
+            )),
+            _ => None,
+        })
+        .await;
+        chunks.push(c);
+    }
+    assert!(chunks[0].0 != 0 && chunks[0].0 == chunks[1].0);
+    assert_eq!((chunks[0].1, chunks[1].1), (0, 1));
+    assert_eq!(format!("{}{}", chunks[0].2, chunks[1].2), long);
+    sleep(Duration::from_millis(1200)).await;
+    drop(link);
+    sleep(Duration::from_millis(300)).await;
+    let conn = mavlink::connect::<MavMessage>(&format!("file:{}", path.display())).unwrap();
+    let (mut ours, mut theirs) = (0, 0);
+    while let Ok((h, m)) = mavlink::MavConnection::recv(&conn) {
+        if let MavMessage::HEARTBEAT(_) = m {
+            if h.component_id == 191 {
+                ours += 1;
+            } else if h.component_id == 1 {
+                theirs += 1;
+            }
+        }
+    }
+    assert!(
+        ours >= 1 && theirs >= 1,
+        "tlog heartbeats: ours {ours}, autopilot {theirs}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

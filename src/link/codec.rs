@@ -1,0 +1,143 @@
+//! MAVLink framing: cutting a byte stream into whole frames, and encoding/decoding them with
+//! the `mavlink` crate's ardupilotmega dialect (which includes common). Pure.
+
+use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::{MavHeader, MavlinkReader};
+
+const V2_MAGIC: u8 = 0xFD;
+const V1_MAGIC: u8 = 0xFE;
+const V2_HEADER: usize = 10;
+const V1_HEADER: usize = 6;
+const CRC: usize = 2;
+const SIGNATURE: usize = 13;
+const INCOMPAT_SIGNED: u8 = 0x01;
+
+/// Collects bytes from a stream transport and hands out complete frames.
+#[derive(Debug, Default)]
+pub struct FrameSplitter {
+    buf: Vec<u8>,
+    skipped: u64,
+}
+
+impl FrameSplitter {
+    /// Appends received bytes.
+    pub fn push(&mut self, data: &[u8]) {
+        self.buf.extend_from_slice(data);
+    }
+
+    /// Bytes dropped so far because they were not the start of a frame.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
+    /// The next complete frame (magic byte to CRC, plus signature when present), skipping
+    /// bytes that cannot start one. CRCs are checked by [`decode`], not here.
+    pub fn next_frame(&mut self) -> Option<Vec<u8>> {
+        let Some(start) = self
+            .buf
+            .iter()
+            .position(|&b| b == V2_MAGIC || b == V1_MAGIC)
+        else {
+            self.skipped += self.buf.len() as u64;
+            self.buf.clear();
+            return None;
+        };
+        if start > 0 {
+            self.skipped += start as u64;
+            self.buf.drain(..start);
+        }
+        if self.buf.len() < 3 {
+            return None;
+        }
+        let len = self.buf[1] as usize;
+        let total = if self.buf[0] == V2_MAGIC {
+            let signed = self.buf[2] & INCOMPAT_SIGNED != 0;
+            V2_HEADER + len + CRC + if signed { SIGNATURE } else { 0 }
+        } else {
+            V1_HEADER + len + CRC
+        };
+        if self.buf.len() < total {
+            return None;
+        }
+        Some(self.buf.drain(..total).collect())
+    }
+}
+
+/// A frame that could not be decoded (bad CRC, unknown message, truncated).
+#[derive(Debug, thiserror::Error)]
+#[error("undecodable MAVLink frame ({len} bytes): {why}")]
+pub struct DecodeError {
+    /// Frame length.
+    pub len: usize,
+    /// What the mavlink crate said.
+    pub why: String,
+}
+
+/// Decodes one complete frame (v1 or v2).
+pub fn decode(frame: &[u8]) -> Result<(MavHeader, MavMessage), DecodeError> {
+    let mut r = MavlinkReader::new(frame);
+    r.read_any_message::<MavMessage>().map_err(|e| DecodeError {
+        len: frame.len(),
+        why: e.to_string(),
+    })
+}
+
+/// Encodes a message as a MAVLink 2 frame.
+pub fn encode(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
+    let mut out = Vec::with_capacity(64);
+    // Writing into a Vec cannot fail.
+    let _ = mavlink::write_v2_msg(&mut out, header, msg);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::ardupilotmega as apm;
+
+    fn hb() -> MavMessage {
+        MavMessage::HEARTBEAT(apm::HEARTBEAT_DATA {
+            custom_mode: 4,
+            mavtype: apm::MavType::MAV_TYPE_QUADROTOR,
+            autopilot: apm::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: apm::MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            system_status: apm::MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        })
+    }
+
+    #[test]
+    fn frames_survive_garbage_and_split_reads() {
+        let h = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 7,
+        };
+        let f = encode(h, &hb());
+        let mut stream = vec![0x00, 0x42];
+        stream.extend_from_slice(&f);
+        stream.extend_from_slice(&f);
+        let mut s = FrameSplitter::default();
+        let mut frames = Vec::new();
+        for chunk in stream.chunks(5) {
+            s.push(chunk);
+            while let Some(fr) = s.next_frame() {
+                frames.push(fr);
+            }
+        }
+        assert_eq!(frames.len(), 2);
+        assert_eq!(s.skipped(), 2);
+        let (hdr, msg) = decode(&frames[1]).unwrap();
+        assert_eq!((hdr.system_id, hdr.component_id, hdr.sequence), (1, 1, 7));
+        assert_eq!(msg, hb());
+    }
+
+    #[test]
+    fn a_corrupted_frame_is_an_error_not_a_panic() {
+        let mut f = encode(MavHeader::default(), &hb());
+        let n = f.len();
+        f[n - 1] ^= 0xFF;
+        assert!(decode(&f).is_err());
+        assert!(decode(&[0xFD]).is_err());
+    }
+}
