@@ -88,3 +88,5 @@ link:
   gcs_system_ids: [255]         # QGroundControl and MAVProxy default to 255
   tlog_dir: logs                # one <start time>.tlog per run
   params_file: avoharvest-params.yaml
+  # MAVLink 2 signing (off by default). The key file holds 64 hex digits, shared with the GCS.
+  # signing: { key_file: /etc/avoharvest/signing.key, require_signed_commands: true }

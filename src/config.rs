@@ -59,6 +59,19 @@ pub struct LinkConfig {
     /// Where operator-set parameters are kept; none = defaults every start.
     #[serde(default)]
     pub params_file: Option<String>,
+    /// MAVLink 2 message signing; none = unsigned.
+    #[serde(default)]
+    pub signing: Option<SigningSettings>,
+}
+
+/// MAVLink 2 signing of the companion's link.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SigningSettings {
+    /// File holding the 32-byte secret key as 64 hex digits (the same key as the GCS's).
+    pub key_file: String,
+    /// Refuse operator commands and parameter changes that are not signed with the key.
+    pub require_signed_commands: bool,
 }
 
 /// Requested telemetry rates (Hz).

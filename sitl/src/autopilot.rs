@@ -110,6 +110,7 @@ enum Control {
     Battery(f64),
     GpsGlitch(Vector3<f64>, f64),
     ResetStreams,
+    Shutdown,
 }
 
 /// Controls a running mock.
@@ -147,6 +148,11 @@ impl AutopilotHandle {
     /// A ground station sets every stream rate to zero.
     pub fn reset_streams(&self) {
         let _ = self.ctl.send(Control::ResetStreams);
+    }
+
+    /// Stops the mock: its sockets close, as when an autopilot powers off.
+    pub fn shutdown(&self) {
+        let _ = self.ctl.send(Control::Shutdown);
     }
 
     /// The latest state.
@@ -297,8 +303,8 @@ impl Mock {
                     }
                 },
                 c = ctl.recv() => match c {
+                    Some(Control::Shutdown) | None => return,
                     Some(c) => self.on_control(c),
-                    None => return,
                 },
                 _ = heartbeat.tick() => self.send_heartbeat(),
                 _ = physics.tick() => self.step(),
@@ -315,6 +321,7 @@ impl Mock {
             Control::Battery(p) => self.battery = p.clamp(0.0, 100.0),
             Control::GpsGlitch(offset, secs) => self.glitch = Some((offset, self.now() + secs)),
             Control::ResetStreams => self.streams.clear(),
+            Control::Shutdown => {}
         }
     }
 

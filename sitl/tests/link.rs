@@ -44,6 +44,16 @@ async fn rig(
     with_gcs: bool,
     operator: Option<mpsc::Sender<OperatorRequest>>,
 ) -> Rig {
+    rig_with(flavour, legacy, with_gcs, operator, |_| {}).await
+}
+
+async fn rig_with(
+    flavour: Flavour,
+    legacy: bool,
+    with_gcs: bool,
+    operator: Option<mpsc::Sender<OperatorRequest>>,
+    tweak: impl FnOnce(&mut LinkConfig),
+) -> Rig {
     let port = free_port();
     let mut cfg = AutopilotConfig::new(flavour, format!("tcpin:127.0.0.1:{port}").parse().unwrap());
     cfg.message_interval_supported = !legacy;
@@ -59,7 +69,9 @@ async fn rig(
         None
     };
     let mock = autopilot::spawn(cfg).await.unwrap();
-    let link = companion::start(&link_cfg(port), Params::defaults(), None, operator)
+    let mut lc = link_cfg(port);
+    tweak(&mut lc);
+    let link = companion::start(&lc, Params::defaults(), None, operator)
         .await
         .unwrap();
     wait_until(5.0, || link.status().link_up).await;
@@ -532,5 +544,110 @@ async fn long_status_text_is_chunked_and_everything_is_in_the_tlog() {
         ours >= 1 && theirs >= 1,
         "tlog heartbeats: ours {ours}, autopilot {theirs}"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcp_link_waits_for_the_autopilot_and_reconnects_after_a_drop() {
+    let port = free_port();
+    // The companion starts first: it keeps trying until the autopilot is up.
+    let link = companion::start(&link_cfg(port), Params::defaults(), None, None)
+        .await
+        .unwrap();
+    let mut ev = link.events();
+    sleep(Duration::from_millis(700)).await;
+    assert!(!link.status().link_up);
+    let addr = format!("tcpin:127.0.0.1:{port}");
+    let first = autopilot::spawn(AutopilotConfig::new(
+        Flavour::ArduPilot,
+        addr.parse().unwrap(),
+    ))
+    .await
+    .unwrap();
+    next_event(&mut ev, 5.0, |e| matches!(e, Event::Connected { .. })).await;
+    // The autopilot goes away (its TCP server and connection close) and comes back.
+    first.shutdown();
+    next_event(&mut ev, 4.0, |e| *e == Event::LinkLost).await;
+    sleep(Duration::from_millis(200)).await;
+    let _second = autopilot::spawn(AutopilotConfig::new(
+        Flavour::ArduPilot,
+        addr.parse().unwrap(),
+    ))
+    .await
+    .unwrap();
+    next_event(&mut ev, 5.0, |e| matches!(e, Event::Connected { .. })).await;
+    assert!(link.status().link_up);
+    assert_eq!(link.status().link_losses, 1);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_signing_required_only_signed_commands_are_obeyed() {
+    let dir = std::env::temp_dir().join(format!("avoharvest-signing-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key_file = dir.join("key.hex");
+    std::fs::write(&key_file, "11".repeat(32) + "\n").unwrap();
+    let kf = key_file.display().to_string();
+    let r = rig_with(Flavour::ArduPilot, false, true, None, |c| {
+        c.signing = Some(avoharvest::config::SigningSettings {
+            key_file: kf,
+            require_signed_commands: true,
+        })
+    })
+    .await;
+    let gcs = r.gcs.as_ref().unwrap();
+    // The companion signs what it sends.
+    let mut buf = vec![0u8; 2048];
+    let (mock_addr, signed) = timeout(Duration::from_secs(3), async {
+        loop {
+            let (n, from) = gcs.recv_from(&mut buf).await.unwrap();
+            if let Ok((h, MavMessage::HEARTBEAT(_))) = decode(&buf[..n]) {
+                if h.component_id == 191 {
+                    return (from, avoharvest::link::codec::is_signed(&buf[..n]));
+                }
+            }
+        }
+    })
+    .await
+    .unwrap();
+    assert!(signed);
+    // Unsigned: refused.
+    gcs_send(
+        gcs,
+        mock_addr,
+        255,
+        &command(MavCmd::MAV_CMD_USER_2, 0.0, 0.0),
+    )
+    .await;
+    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_2)).await;
+    assert_eq!(res, MavResult::MAV_RESULT_DENIED);
+    // Signed with the shared key: obeyed.
+    let sd =
+        mavlink::SigningData::from_config(mavlink::SigningConfig::new([0x11; 32], 1, true, false));
+    let h = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 1,
+    };
+    let frame = avoharvest::link::codec::encode_signed(
+        h,
+        &command(MavCmd::MAV_CMD_USER_2, 0.0, 0.0),
+        Some(&sd),
+    );
+    gcs.send_to(&frame, mock_addr).await.unwrap();
+    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_2)).await;
+    assert_eq!(res, MavResult::MAV_RESULT_ACCEPTED);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_malformed_signing_key_is_refused_with_the_file_name() {
+    let dir = std::env::temp_dir().join(format!("avoharvest-badkey-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("key.hex");
+    std::fs::write(&f, "not a key").unwrap();
+    let e = companion::load_signing_key(&f.display().to_string())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("key.hex") && e.contains("64 hex digits"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -2,7 +2,7 @@
 //! the `mavlink` crate's ardupilotmega dialect (which includes common). Pure.
 
 use mavlink::dialects::ardupilotmega::MavMessage;
-use mavlink::{MavHeader, MavlinkReader};
+use mavlink::{MavHeader, MavlinkReader, SigningData};
 
 const V2_MAGIC: u8 = 0xFD;
 const V1_MAGIC: u8 = 0xFE;
@@ -84,10 +84,39 @@ pub fn decode(frame: &[u8]) -> Result<(MavHeader, MavMessage), DecodeError> {
 
 /// Encodes a message as a MAVLink 2 frame.
 pub fn encode(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
-    let mut out = Vec::with_capacity(64);
+    encode_signed(header, msg, None)
+}
+
+/// Encodes a message as a MAVLink 2 frame, signed when `signing` is given.
+pub fn encode_signed(
+    header: MavHeader,
+    msg: &MavMessage,
+    signing: Option<&SigningData>,
+) -> Vec<u8> {
+    let mut out = Vec::with_capacity(80);
     // Writing into a Vec cannot fail.
-    let _ = mavlink::write_v2_msg(&mut out, header, msg);
+    let _ = mavlink::write_v2_msg_signed(&mut out, header, msg, signing);
     out
+}
+
+/// True when the frame carries a MAVLink 2 signature.
+pub fn is_signed(frame: &[u8]) -> bool {
+    frame.first() == Some(&V2_MAGIC) && frame.get(2).is_some_and(|f| f & INCOMPAT_SIGNED != 0)
+}
+
+/// Decodes one frame and, with `signing`, checks its signature: a signed frame with a wrong
+/// signature (or a replayed timestamp) is an error; unsigned frames pass when the signing
+/// configuration allows them.
+pub fn decode_verified(
+    frame: &[u8],
+    signing: Option<&SigningData>,
+) -> Result<(MavHeader, MavMessage), DecodeError> {
+    let mut r = MavlinkReader::new(frame);
+    r.read_any_message_signed::<MavMessage>(signing)
+        .map_err(|e| DecodeError {
+            len: frame.len(),
+            why: e.to_string(),
+        })
 }
 
 #[cfg(test)]
@@ -130,6 +159,20 @@ mod tests {
         let (hdr, msg) = decode(&frames[1]).unwrap();
         assert_eq!((hdr.system_id, hdr.component_id, hdr.sequence), (1, 1, 7));
         assert_eq!(msg, hb());
+    }
+
+    #[test]
+    fn signatures_are_made_and_checked() {
+        use mavlink::SigningConfig;
+        let ours = SigningData::from_config(SigningConfig::new([7; 32], 0, true, true));
+        let theirs = SigningData::from_config(SigningConfig::new([7; 32], 1, true, true));
+        let wrong = SigningData::from_config(SigningConfig::new([8; 32], 0, true, true));
+        let f = encode_signed(MavHeader::default(), &hb(), Some(&theirs));
+        assert!(is_signed(&f) && !is_signed(&encode(MavHeader::default(), &hb())));
+        assert_eq!(decode_verified(&f, Some(&ours)).unwrap().1, hb());
+        assert!(decode_verified(&f, Some(&wrong)).is_err());
+        // Unsigned frames pass a configuration that allows them.
+        assert!(decode_verified(&encode(MavHeader::default(), &hb()), Some(&ours)).is_ok());
     }
 
     #[test]

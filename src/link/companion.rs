@@ -21,12 +21,12 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::time::Instant;
 
 use super::address::LinkAddress;
-use super::codec::{decode, encode};
+use super::codec::{decode_verified, encode_signed, is_signed};
 use super::command::{CommandOutcome, CommandPolicy, CommandStep, PendingCommand};
 use super::flavour::Flavour;
 use super::transport::{self, TransportError};
 use crate::clock::BootClock;
-use crate::config::LinkConfig;
+use crate::config::{LinkConfig, SigningSettings};
 use crate::params::Params;
 use crate::state::{AttitudeSample, PositionSample, VehicleState};
 use crate::tlog::TlogWriter;
@@ -442,6 +442,43 @@ impl LinkHandle {
     }
 }
 
+/// The link service could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// The transport could not be opened.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The signing key could not be used.
+    #[error("signing key {path}: {why}")]
+    Key {
+        /// The key file.
+        path: String,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+/// Reads a 32-byte signing key written as 64 hex digits.
+pub fn load_signing_key(path: &str) -> Result<[u8; 32], StartError> {
+    let err = |why: String| StartError::Key {
+        path: path.to_string(),
+        why,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+    let hex = text.trim();
+    if hex.len() != 64 || !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
+        return Err(err(format!(
+            "must hold exactly 64 hex digits (a 32-byte key); found {} characters",
+            hex.len()
+        )));
+    }
+    let mut key = [0u8; 32];
+    for (i, k) in key.iter_mut().enumerate() {
+        *k = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|e| err(e.to_string()))?;
+    }
+    Ok(key)
+}
+
 /// Starts the link service on the current tokio runtime. `operator` receives the harvest
 /// starts from the ground station; when it is `None` (no camera or servos), starts are
 /// refused with a reason.
@@ -450,7 +487,7 @@ pub async fn start(
     params: Params,
     tlog: Option<TlogWriter<std::io::BufWriter<std::fs::File>>>,
     operator: Option<mpsc::Sender<OperatorRequest>>,
-) -> Result<LinkHandle, TransportError> {
+) -> Result<LinkHandle, StartError> {
     let address: LinkAddress =
         cfg.fc
             .parse()
@@ -458,6 +495,16 @@ pub async fn start(
                 address: cfg.fc.clone(),
                 source: std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()),
             })?;
+    let signing = match &cfg.signing {
+        Some(SigningSettings { key_file, .. }) => {
+            let key = load_signing_key(key_file)?;
+            // Sign everything sent; accept unsigned telemetry, reject bad signatures.
+            Some(mavlink::SigningData::from_config(
+                mavlink::SigningConfig::new(key, 0, true, true),
+            ))
+        }
+        None => None,
+    };
     let tr = transport::open(&address).await?;
     let (req_tx, req_rx) = mpsc::unbounded_channel();
     let (status_tx, status_rx) = watch::channel(Status {
@@ -494,6 +541,7 @@ pub async fn start(
         rate_window_start: 0.0,
         last_stream_request: f64::NEG_INFINITY,
         operator_cmd: None,
+        signing,
         deferred: Default::default(),
         text_id: 0,
         req_self: req_tx.downgrade(),
@@ -550,6 +598,7 @@ struct Core {
     rate_window_start: f64,
     last_stream_request: f64,
     operator_cmd: Option<OperatorCmd>,
+    signing: Option<mavlink::SigningData>,
     deferred: std::collections::VecDeque<(MavCmd, [f32; 7])>,
     text_id: u16,
     req_self: mpsc::WeakUnboundedSender<Request>,
@@ -594,7 +643,9 @@ impl Core {
         self.status.system_id.unwrap_or(self.cfg.system_id)
     }
 
-    fn emit(&self, e: Event) {
+    fn emit(&mut self, e: Event) {
+        // Status first, so a reader reacting to the event sees the state that caused it.
+        self.publish();
         tracing::info!("link event: {e:?}");
         let _ = self.events.send(e);
     }
@@ -615,7 +666,7 @@ impl Core {
             sequence: self.seq,
         };
         self.seq = self.seq.wrapping_add(1);
-        let frame = encode(header, msg);
+        let frame = encode_signed(header, msg, self.signing.as_ref());
         self.record(&frame);
         // A full queue means the link is down or saturated: dropping is what a radio would do.
         let _ = self.out.try_send(frame);
@@ -698,7 +749,6 @@ impl Core {
             tracing::warn!("setpoints stopped: {why}");
         }
         self.hover = None;
-        // Publish before any event goes out, so a reader reacting to it sees the release.
         self.publish();
     }
 
@@ -722,13 +772,19 @@ impl Core {
 
     fn on_frame(&mut self, frame: &[u8]) {
         self.record(frame);
-        let (h, msg) = match decode(frame) {
+        let (h, msg) = match decode_verified(frame, self.signing.as_ref()) {
             Ok(x) => x,
             Err(e) => {
                 tracing::debug!("{e}");
                 return;
             }
         };
+        let unsigned_refused = self
+            .cfg
+            .signing
+            .as_ref()
+            .is_some_and(|s| s.require_signed_commands)
+            && !is_signed(frame);
         let now = self.now();
         let sys = h.system_id as u8;
         let from_fc = h.component_id == 1 && self.status.system_id.is_none_or(|s| s == sys);
@@ -768,6 +824,27 @@ impl Core {
             }
             MavMessage::SYS_STATUS(s) if from_fc => self.on_battery(s.battery_remaining),
             MavMessage::COMMAND_ACK(ack) if from_fc => self.on_ack(&ack, now),
+            MavMessage::COMMAND_LONG(c)
+                if unsigned_refused
+                    && self.addressed_to_us(c.target_system, c.target_component)
+                    && c.target_component != 0 =>
+            {
+                let (sys, comp) = (h.system_id as u8, h.component_id);
+                self.ack_gcs(sys, comp, c.command, MavResult::MAV_RESULT_DENIED, 0);
+                self.status_text(
+                    apm::MavSeverity::MAV_SEVERITY_WARNING,
+                    "AvoHarvest: unsigned command refused (signing required)",
+                );
+            }
+            MavMessage::PARAM_SET(p)
+                if unsigned_refused
+                    && self.addressed_to_us(p.target_system, p.target_component) =>
+            {
+                self.status_text(
+                    apm::MavSeverity::MAV_SEVERITY_WARNING,
+                    "AvoHarvest: unsigned PARAM_SET refused (signing required)",
+                );
+            }
             MavMessage::COMMAND_LONG(c) => self.on_gcs_command(&h, &c),
             MavMessage::PARAM_REQUEST_LIST(p)
                 if self.addressed_to_us(p.target_system, p.target_component) =>
