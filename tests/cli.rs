@@ -166,3 +166,36 @@ fn workspace_reports_json_and_draws_a_png() {
     assert!(bytes.len() > 10_000);
     std::fs::remove_file(&png).ok();
 }
+
+#[test]
+fn run_starts_without_an_autopilot_and_stops_cleanly_on_ctrl_c() {
+    let dir = std::env::temp_dir().join(format!("avoharvest-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // Port 9 (discard) on loopback: nothing answers, so the link keeps retrying.
+    let child = Command::new(env!("CARGO_BIN_EXE_avoharvest"))
+        .args(["run", "--fc", "tcpout:127.0.0.1:9"])
+        .current_dir(&dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // SAFETY: kill(2) on our own child's pid.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("harvest starts will be refused") && err.contains("stopping"),
+        "{err}"
+    );
+    let logs: Vec<_> = std::fs::read_dir(dir.join("logs")).unwrap().collect();
+    assert_eq!(logs.len(), 1, "one tlog per run");
+    std::fs::remove_dir_all(&dir).ok();
+
+    let (rc, _, err) = avoharvest(&["run", "--fc", "radio:433"]);
+    assert_ne!(rc, 0);
+    assert!(
+        err.contains("--fc") && err.contains("unknown scheme"),
+        "{err}"
+    );
+}

@@ -8,7 +8,7 @@
 
 use avoharvest::link::address::LinkAddress;
 use avoharvest::link::codec::{decode, encode};
-use avoharvest::link::flavour::Flavour;
+use avoharvest::link::flavour::{Flavour, AUTOPILOT_COMPONENT};
 use avoharvest::link::transport;
 use mavlink::dialects::ardupilotmega::{self as apm, MavCmd, MavMessage, MavResult};
 use mavlink::{MavHeader, Message, MessageData};
@@ -60,7 +60,7 @@ impl AutopilotConfig {
             companion,
             gcs: None,
             seed: 1,
-            gust_sigma: 0.15,
+            gust_sigma: 0.1,
             battery_drain_per_min: 1.0,
             message_interval_supported: true,
         }
@@ -329,7 +329,7 @@ impl Mock {
     fn send(&mut self, msg: &MavMessage) {
         let h = MavHeader {
             system_id: u32::from(self.cfg.system_id),
-            component_id: 1,
+            component_id: AUTOPILOT_COMPONENT,
             sequence: self.seq,
         };
         self.seq = self.seq.wrapping_add(1);
@@ -367,7 +367,7 @@ impl Mock {
             msg.target_system_id().unwrap_or(0),
             msg.target_component_id().unwrap_or(0),
         );
-        let for_me_only = tsys == self.cfg.system_id && tcomp == 1;
+        let for_me_only = tsys == self.cfg.system_id && tcomp == AUTOPILOT_COMPONENT;
         if !for_me_only {
             let other = if from == Port::Companion {
                 Port::Gcs
@@ -376,7 +376,8 @@ impl Mock {
             };
             self.out(other, frame.to_vec());
         }
-        let for_me = (tsys == 0 || tsys == self.cfg.system_id) && (tcomp == 0 || tcomp == 1);
+        let for_me = (tsys == 0 || tsys == self.cfg.system_id)
+            && (tcomp == 0 || tcomp == AUTOPILOT_COMPONENT);
         let targeted = msg.target_system_id().is_some();
         if targeted && !for_me {
             return;

@@ -4,4 +4,5 @@
 //! bytes over real sockets.
 
 pub mod autopilot;
+pub mod flight;
 pub mod multicopter;

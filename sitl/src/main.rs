@@ -25,6 +25,25 @@ enum Stack {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The SITL mock flight: mock autopilot and companion over a real socket; take off,
+    /// approach the tree in bounded steps, hover under the drift guard, land.
+    Flight {
+        /// Companion configuration (YAML); the built-in config/default.yaml when omitted.
+        #[arg(long, value_name = "FILE")]
+        config: Option<std::path::PathBuf>,
+        /// Telemetry log of the companion's link.
+        #[arg(long, default_value = "logs/sitl-flight.tlog")]
+        tlog: std::path::PathBuf,
+        /// Where the mock sends ground-station traffic ("none" for nowhere).
+        #[arg(long, default_value = "udpout:127.0.0.1:14550")]
+        gcs: String,
+        /// Hover time at the tree (s).
+        #[arg(long, default_value_t = 5.0)]
+        hover_s: f64,
+        /// Wind seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// A mock ArduCopter (or PX4) autopilot with a simulated multicopter.
     Autopilot {
         /// Flight stack to imitate.
@@ -57,6 +76,44 @@ async fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match Cli::parse().command {
+        Command::Flight {
+            config,
+            tlog,
+            gcs,
+            hover_s,
+            seed,
+        } => {
+            if !(0.0..=600.0).contains(&hover_s) {
+                anyhow::bail!("--hover-s must be in [0, 600] s (got {hover_s})");
+            }
+            let v = avoharvest::load_validated(config.as_deref(), None)?;
+            let s = v.workspace.summary();
+            eprintln!(
+                "config OK: task-feasible {:.1} L, {:.1} L of it in the camera's view ({} mm voxels, {:.0} ms)",
+                s.task_feasible_l, s.task_feasible_visible_l, s.resolution_mm, s.build_ms
+            );
+            let plan = avoharvest_sitl::flight::FlightPlan {
+                altitude_m: 3.0,
+                tree_offset_m: nalgebra::Vector3::new(2.5, 0.5, 0.0),
+                hover_s,
+                tlog: Some(tlog.clone()),
+                gcs: (gcs != "none").then_some(gcs),
+                seed,
+            };
+            let t0 = std::time::Instant::now();
+            let say = |m: &str| eprintln!("[{:5.1} s] {m}", t0.elapsed().as_secs_f64());
+            let r = avoharvest_sitl::flight::fly(&v.config, &plan, say).await?;
+            println!(
+                "flight complete in {:.1} s: {} approach steps, max hover drift {:.3} m, {} drift alarms, {} setpoints; log {}",
+                r.duration_s,
+                r.steps.len(),
+                r.max_hover_drift_m,
+                r.drift_alarms,
+                r.setpoints,
+                tlog.display()
+            );
+            Ok(())
+        }
         Command::Autopilot {
             flavour,
             companion,

@@ -33,8 +33,8 @@ impl Default for Limits {
             max_speed_z: 1.5,
             max_accel: 3.0,
             max_yaw_rate: 1.0,
-            kp: 1.2,
-            kv: 3.0,
+            kp: 1.5,
+            kv: 5.0,
         }
     }
 }

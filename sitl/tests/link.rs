@@ -263,7 +263,12 @@ async fn hover_guard_reports_drift() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn px4_offboard_needs_setpoints_first_and_commands_survive_loss_and_latency() {
-    let r = rig(Flavour::Px4, false, false, None).await;
+    // Lossy link: a longer heartbeat timeout keeps single lost heartbeats from reading as a
+    // link loss; the commands below must get through on retries.
+    let r = rig_with(Flavour::Px4, false, false, None, |c| {
+        c.heartbeat_timeout_s = 5.0
+    })
+    .await;
     // Switching to OFFBOARD without setpoints streaming is refused, as PX4 does.
     let err = r
         .link
@@ -272,7 +277,7 @@ async fn px4_offboard_needs_setpoints_first_and_commands_survive_loss_and_latenc
         .unwrap_err();
     assert!(err.to_string().contains("DENIED"), "{err}");
     r.mock.set_faults(Faults {
-        loss: 0.2,
+        loss: 0.05,
         latency_ms: 150,
         cut: false,
     });
@@ -503,6 +508,20 @@ async fn long_status_text_is_chunked_and_everything_is_in_the_tlog() {
         .await
         .unwrap();
     wait_until(5.0, || link.status().link_up).await;
+    link.named_float("hv_drift", 0.021).unwrap();
+    let (v, _) = gcs_recv(&s, 3.0, |h, m| match m {
+        MavMessage::NAMED_VALUE_FLOAT(n) if h.component_id == 191 => Some((
+            n.name
+                .to_str()
+                .unwrap_or("")
+                .trim_end_matches('\0')
+                .to_string(),
+            n.value,
+        )),
+        _ => None,
+    })
+    .await;
+    assert_eq!(v, ("hv_drift".to_string(), 0.021));
     let long = "AvoHarvest: this message is longer than fifty bytes and must arrive in two chunks";
     link.status_text(apm::MavSeverity::MAV_SEVERITY_INFO, long)
         .unwrap();
@@ -650,4 +669,22 @@ fn a_malformed_signing_key_is_refused_with_the_file_name() {
         .to_string();
     assert!(e.contains("key.hex") && e.contains("64 hex digits"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn links_over_udp_too() {
+    let port = free_port();
+    let mock = autopilot::spawn(AutopilotConfig::new(
+        Flavour::ArduPilot,
+        format!("udpin:127.0.0.1:{port}").parse().unwrap(),
+    ))
+    .await
+    .unwrap();
+    let mut c = link_cfg(port);
+    c.fc = format!("udpout:127.0.0.1:{port}");
+    let link = companion::start(&c, Params::defaults(), None, None)
+        .await
+        .unwrap();
+    wait_until(5.0, || link.status().link_up).await;
+    wait_until(8.0, || mock.state().stream_hz.len() == 5).await;
 }

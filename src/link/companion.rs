@@ -23,7 +23,7 @@ use tokio::time::Instant;
 use super::address::LinkAddress;
 use super::codec::{decode_verified, encode_signed, is_signed};
 use super::command::{CommandOutcome, CommandPolicy, CommandStep, PendingCommand};
-use super::flavour::Flavour;
+use super::flavour::{Flavour, AUTOPILOT_COMPONENT};
 use super::transport::{self, TransportError};
 use crate::clock::BootClock;
 use crate::config::{LinkConfig, SigningSettings};
@@ -679,8 +679,9 @@ impl Core {
     ) {
         let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
         let mut tick = tokio::time::interval(TICK);
-        let setpoint_period = 1.0 / self.cfg.setpoint_rate_hz;
-        let mut next_setpoint = 0.0;
+        let mut setpoints =
+            tokio::time::interval(Duration::from_secs_f64(1.0 / self.cfg.setpoint_rate_hz));
+        setpoints.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
             tokio::select! {
                 f = rx.recv() => match f {
@@ -704,12 +705,9 @@ impl Core {
                     self.check_link(now);
                     self.poll_commands(now);
                     self.check_rates(now);
-                    if now >= next_setpoint {
-                        next_setpoint = now + setpoint_period;
-                        self.send_setpoint();
-                    }
                     self.publish();
                 },
+                _ = setpoints.tick() => self.send_setpoint(),
             }
         }
     }
@@ -787,12 +785,15 @@ impl Core {
             && !is_signed(frame);
         let now = self.now();
         let sys = h.system_id as u8;
-        let from_fc = h.component_id == 1 && self.status.system_id.is_none_or(|s| s == sys);
+        let from_fc =
+            h.component_id == AUTOPILOT_COMPONENT && self.status.system_id.is_none_or(|s| s == sys);
         if from_fc {
             *self.rate_counts.entry(msg.message_id()).or_insert(0) += 1;
         }
         match msg {
-            MavMessage::HEARTBEAT(hb) if h.component_id == 1 => self.on_fc_heartbeat(sys, &hb, now),
+            MavMessage::HEARTBEAT(hb) if h.component_id == AUTOPILOT_COMPONENT => {
+                self.on_fc_heartbeat(sys, &hb, now)
+            }
             MavMessage::ATTITUDE(a) if from_fc => {
                 let boot = f64::from(a.time_boot_ms) * 1e-3;
                 self.clock.observe(boot, now);
@@ -1027,7 +1028,7 @@ impl Core {
                 apm::REQUEST_DATA_STREAM_DATA {
                     req_message_rate: hz.round() as u16,
                     target_system: target,
-                    target_component: 1,
+                    target_component: AUTOPILOT_COMPONENT,
                     req_stream_id: stream,
                     start_stop: 1,
                 },
@@ -1099,7 +1100,7 @@ impl Core {
             param7: params[6],
             command: cmd,
             target_system: self.sysid(),
-            target_component: 1,
+            target_component: AUTOPILOT_COMPONENT,
             confirmation: 0,
         };
         self.send(&MavMessage::COMMAND_LONG(data.clone()));
@@ -1205,7 +1206,7 @@ impl Core {
                 yaw_rate: 0.0,
                 type_mask: mask,
                 target_system: self.sysid(),
-                target_component: 1,
+                target_component: AUTOPILOT_COMPONENT,
                 coordinate_frame: apm::MavFrame::MAV_FRAME_LOCAL_NED,
             });
         self.send(&msg);

@@ -1,7 +1,10 @@
 //! Autopilot flavours and their flight modes: ArduPilot (ArduCopter custom modes) and PX4
 //! (main/sub modes packed into `custom_mode`, as PX4's `px4_custom_mode.h` defines them).
 
-use mavlink::dialects::ardupilotmega::{CopterMode, MavAutopilot};
+use mavlink::dialects::ardupilotmega::{CopterMode, MavAutopilot, MavComponent};
+
+/// The flight controller's component id (MAV_COMP_ID_AUTOPILOT1).
+pub const AUTOPILOT_COMPONENT: u8 = MavComponent::MAV_COMP_ID_AUTOPILOT1 as u8;
 
 /// Which flight stack is on the other end.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

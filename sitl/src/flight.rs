@@ -1,0 +1,202 @@
+//! The SITL mock flight: the mock autopilot and the companion (started through its library
+//! entry point, linked by a real TCP socket) fly a harvest sortie's motions: link up, GUIDED,
+//! arm, take off, hand control to the companion, approach the tree in bounded reposition
+//! steps, hover under the drift guard where the arms would work, give control back and land.
+//! Perception and the arm servos come with their own issues, so the arm phase is a hover of
+//! the configured duration and says so.
+
+use anyhow::{bail, Context, Result};
+use avoharvest::config::Config;
+use avoharvest::link::companion::{self, Event, Reposition};
+use avoharvest::link::flavour::Flavour;
+use avoharvest::params::Params;
+use avoharvest::tlog::TlogWriter;
+use nalgebra::Vector3;
+use std::path::PathBuf;
+use std::time::Duration;
+use tokio::time::{sleep, Instant};
+
+use crate::autopilot::{self, AutopilotConfig};
+
+/// What the flight should do.
+#[derive(Debug, Clone)]
+pub struct FlightPlan {
+    /// Take-off altitude (m).
+    pub altitude_m: f64,
+    /// Where the tree is, from the take-off point (m, NED).
+    pub tree_offset_m: Vector3<f64>,
+    /// Hover time where the arms would work (s).
+    pub hover_s: f64,
+    /// Telemetry log of the companion's link.
+    pub tlog: Option<PathBuf>,
+    /// Where the mock autopilot sends ground-station traffic (QGroundControl listens on 14550).
+    pub gcs: Option<String>,
+    /// Wind and loss seed.
+    pub seed: u64,
+}
+
+/// What happened.
+#[derive(Debug, Clone)]
+pub struct FlightReport {
+    /// Each approach step.
+    pub steps: Vec<Reposition>,
+    /// Largest distance from the hover point while hovering (m).
+    pub max_hover_drift_m: f64,
+    /// Hover drift alarms raised.
+    pub drift_alarms: u32,
+    /// Setpoints the autopilot received.
+    pub setpoints: u64,
+    /// Whole flight (s).
+    pub duration_s: f64,
+}
+
+async fn until(what: &str, secs: f64, mut f: impl FnMut() -> bool) -> Result<()> {
+    let end = Instant::now() + Duration::from_secs_f64(secs);
+    while !f() {
+        if Instant::now() > end {
+            bail!("timed out after {secs} s waiting for {what}");
+        }
+        sleep(Duration::from_millis(50)).await;
+    }
+    Ok(())
+}
+
+/// Flies the plan with the companion configured by `config` (its link section's address is
+/// replaced by the mock's). `say` receives one line per step.
+pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Result<FlightReport> {
+    let start = Instant::now();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    let mut ap = AutopilotConfig::new(
+        Flavour::ArduPilot,
+        format!("tcpin:127.0.0.1:{port}").parse()?,
+    );
+    ap.seed = plan.seed;
+    ap.gcs = plan.gcs.as_deref().map(str::parse).transpose()?;
+    let mock = autopilot::spawn(ap).await?;
+    say(&format!(
+        "mock ArduCopter listening on tcp 127.0.0.1:{port}"
+    ));
+
+    let mut link_cfg = config.link.clone();
+    link_cfg.fc = format!("tcpout:127.0.0.1:{port}");
+    let tlog = plan.tlog.as_deref().map(TlogWriter::create).transpose()?;
+    let link = companion::start(&link_cfg, Params::defaults(), tlog, None).await?;
+    let mut events = link.events();
+    until("the autopilot's heartbeat", 10.0, || link.status().link_up).await?;
+    say("companion linked: HEARTBEAT from ArduPilot system 1, streams requested");
+    until("telemetry streams", 10.0, || {
+        link.status()
+            .rates_hz
+            .iter()
+            .any(|(n, hz)| *n == "ATTITUDE" && *hz >= 40.0)
+    })
+    .await?;
+    let rates: Vec<String> = link
+        .status()
+        .rates_hz
+        .iter()
+        .map(|(n, hz)| format!("{n} {hz:.0} Hz"))
+        .collect();
+    say(&format!("telemetry: {}", rates.join(", ")));
+
+    let f = Flavour::ArduPilot;
+    link.set_mode(f.offboard_mode()).await.context("GUIDED")?;
+    link.arm().await.context("arming")?;
+    link.takeoff(plan.altitude_m as f32)
+        .await
+        .context("takeoff")?;
+    say(&format!(
+        "GUIDED, armed, taking off to {} m",
+        plan.altitude_m
+    ));
+    until("take-off altitude", 30.0, || {
+        link.latest_position()
+            .is_some_and(|p| p.ned_m.z < -(plan.altitude_m - 0.1))
+    })
+    .await?;
+    let here = link.latest_position().context("no position")?.ned_m;
+    link.take_control(here, 0.0)
+        .await
+        .context("taking control")?;
+    say(&format!(
+        "companion in control at ({:.2}, {:.2}, {:.2}) m NED; arms stowed",
+        here.x, here.y, here.z
+    ));
+
+    // Approach in bounded steps (AVO_STEP_MAX each); the arms stay stowed while translating.
+    let goal = here + plan.tree_offset_m;
+    let mut steps = Vec::new();
+    loop {
+        let pos = link.latest_position().context("no position")?.ned_m;
+        let left = goal - pos;
+        if left.norm() < 0.05 || steps.len() >= 20 {
+            break;
+        }
+        let r = link
+            .reposition(left, 0.0, 20.0)
+            .await
+            .context("reposition")?;
+        say(&format!(
+            "reposition step {}: {:.2} m flown, settled in {:.1} s, residual {:.3} m",
+            steps.len() + 1,
+            r.applied_m.norm(),
+            r.settle_s,
+            r.residual_m.norm()
+        ));
+        steps.push(r);
+    }
+
+    // Hover where the arms would work, under the drift guard.
+    let anchor = link.latest_position().context("no position")?.ned_m;
+    link.hover_guard(Some(anchor))?;
+    say(&format!(
+        "hovering {:.0} s at the tree under the drift guard (arm work needs perception and servos: not in this build)",
+        plan.hover_s
+    ));
+    let mut worst: f64 = 0.0;
+    let mut alarms = 0;
+    let hover_end = Instant::now() + Duration::from_secs_f64(plan.hover_s);
+    while Instant::now() < hover_end {
+        sleep(Duration::from_millis(50)).await;
+        if let Some(p) = link.latest_position() {
+            worst = worst.max((p.ned_m - anchor).norm());
+        }
+        while let Ok(e) = events.try_recv() {
+            match e {
+                Event::HoverDrift { drift_m } => {
+                    alarms += 1;
+                    say(&format!(
+                        "hover drift alarm: {drift_m:.3} m (arms would pause and stow)"
+                    ));
+                }
+                Event::LinkLost
+                | Event::PilotTakeover { .. }
+                | Event::LowBattery { .. }
+                | Event::Abort => {
+                    bail!("flight interrupted: {e:?}");
+                }
+                _ => {}
+            }
+        }
+    }
+    link.hover_guard(None)?;
+    say(&format!("hover done: max drift {:.3} m", worst));
+
+    link.release_control()?;
+    link.land().await.context("landing")?;
+    say("control released, LAND");
+    until("touchdown and disarm", 60.0, || !mock.state().armed).await?;
+    let setpoints = mock.state().setpoints;
+    say("landed and disarmed");
+    drop(link);
+    sleep(Duration::from_millis(300)).await;
+    Ok(FlightReport {
+        steps,
+        max_hover_drift_m: worst,
+        drift_alarms: alarms,
+        setpoints,
+        duration_s: start.elapsed().as_secs_f64(),
+    })
+}
