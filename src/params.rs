@@ -89,6 +89,11 @@ pub const SPECS: &[ParamSpec] = &[
     },
 ];
 
+/// Index of the parameter called `name` in [`SPECS`].
+pub fn spec_index(name: &str) -> Option<usize> {
+    SPECS.iter().position(|s| s.name == name)
+}
+
 /// A parameter could not be loaded, set or saved.
 #[derive(Debug, thiserror::Error)]
 pub enum ParamError {
@@ -193,7 +198,7 @@ impl Params {
 
     /// Index of a parameter by name.
     pub fn index_of(&self, name: &str) -> Option<usize> {
-        SPECS.iter().position(|s| s.name == name)
+        spec_index(name)
     }
 
     /// Definition and value at `index`.

@@ -341,6 +341,19 @@ fn ack_for(cmd: MavCmd) -> impl FnMut(&MavHeader, &MavMessage) -> Option<MavResu
     }
 }
 
+/// Sends an operator command from GCS system `sysid` and returns the companion's first answer.
+async fn gcs_command(
+    gcs: &UdpSocket,
+    to: std::net::SocketAddr,
+    sysid: u8,
+    cmd: MavCmd,
+    p1: f32,
+    p2: f32,
+) -> MavResult {
+    gcs_send(gcs, to, sysid, &command(cmd, p1, p2)).await;
+    gcs_recv(gcs, 3.0, ack_for(cmd)).await.0
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn ground_station_commands_are_answered_through_the_autopilot() {
     let (op_tx, mut op_rx) = mpsc::channel(4);
@@ -365,39 +378,24 @@ async fn ground_station_commands_are_answered_through_the_autopilot() {
                 .send((MavResult::MAV_RESULT_ACCEPTED, "harvest started".into()));
         }
     });
-    gcs_send(
-        gcs,
-        mock_addr,
-        255,
-        &command(MavCmd::MAV_CMD_USER_1, 0.0, 3.0),
-    )
-    .await;
-    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_1)).await;
-    assert_eq!(res, MavResult::MAV_RESULT_IN_PROGRESS);
+    assert_eq!(
+        gcs_command(gcs, mock_addr, 255, MavCmd::MAV_CMD_USER_1, 0.0, 3.0).await,
+        MavResult::MAV_RESULT_IN_PROGRESS
+    );
     let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_1)).await;
     assert_eq!(res, MavResult::MAV_RESULT_ACCEPTED);
     // Abort.
     let mut ev = r.link.events();
-    gcs_send(
-        gcs,
-        mock_addr,
-        255,
-        &command(MavCmd::MAV_CMD_USER_2, 0.0, 0.0),
-    )
-    .await;
-    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_2)).await;
-    assert_eq!(res, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        gcs_command(gcs, mock_addr, 255, MavCmd::MAV_CMD_USER_2, 0.0, 0.0).await,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     next_event(&mut ev, 2.0, |e| *e == Event::Abort).await;
     // A system that is not a configured ground station is refused, not ignored.
-    gcs_send(
-        gcs,
-        mock_addr,
-        42,
-        &command(MavCmd::MAV_CMD_USER_1, 0.0, 0.0),
-    )
-    .await;
-    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_1)).await;
-    assert_eq!(res, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(
+        gcs_command(gcs, mock_addr, 42, MavCmd::MAV_CMD_USER_1, 0.0, 0.0).await,
+        MavResult::MAV_RESULT_DENIED
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -405,15 +403,10 @@ async fn without_camera_or_servos_a_start_is_denied_with_a_reason() {
     let r = rig(Flavour::ArduPilot, false, true, None).await;
     let gcs = r.gcs.as_ref().unwrap();
     let (_, mock_addr) = gcs_recv(gcs, 3.0, |h, _| (h.component_id == 1).then_some(())).await;
-    gcs_send(
-        gcs,
-        mock_addr,
-        255,
-        &command(MavCmd::MAV_CMD_USER_1, 0.0, 0.0),
-    )
-    .await;
-    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_1)).await;
-    assert_eq!(res, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(
+        gcs_command(gcs, mock_addr, 255, MavCmd::MAV_CMD_USER_1, 0.0, 0.0).await,
+        MavResult::MAV_RESULT_DENIED
+    );
     let (text, _) = gcs_recv(gcs, 3.0, |h, m| match m {
         MavMessage::STATUSTEXT(t) if h.component_id == 191 => Some(
             t.text
@@ -630,15 +623,10 @@ async fn with_signing_required_only_signed_commands_are_obeyed() {
     .unwrap();
     assert!(signed);
     // Unsigned: refused.
-    gcs_send(
-        gcs,
-        mock_addr,
-        255,
-        &command(MavCmd::MAV_CMD_USER_2, 0.0, 0.0),
-    )
-    .await;
-    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_2)).await;
-    assert_eq!(res, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(
+        gcs_command(gcs, mock_addr, 255, MavCmd::MAV_CMD_USER_2, 0.0, 0.0).await,
+        MavResult::MAV_RESULT_DENIED
+    );
     // Signed with the shared key: obeyed.
     let sd =
         mavlink::SigningData::from_config(mavlink::SigningConfig::new([0x11; 32], 1, true, false));

@@ -27,7 +27,7 @@ use super::flavour::{Flavour, AUTOPILOT_COMPONENT};
 use super::transport::{self, TransportError};
 use crate::clock::BootClock;
 use crate::config::{LinkConfig, SigningSettings};
-use crate::params::Params;
+use crate::params::{self, Params};
 use crate::state::{AttitudeSample, PositionSample, VehicleState};
 use crate::tlog::TlogWriter;
 
@@ -628,6 +628,11 @@ fn streams(cfg: &LinkConfig) -> [(u32, &'static str, f64); 5] {
     ]
 }
 
+/// A MAVLink parameter id as a string (NUL padding removed).
+fn param_id(id: &mavlink::types::CharArray<16>) -> String {
+    id.to_str().unwrap_or("").trim_end_matches('\0').to_string()
+}
+
 fn unix_us() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -850,39 +855,28 @@ impl Core {
             MavMessage::PARAM_REQUEST_LIST(p)
                 if self.addressed_to_us(p.target_system, p.target_component) =>
             {
-                for i in 0..crate::params::SPECS.len() {
+                for i in 0..params::SPECS.len() {
                     self.send_param(i);
                 }
             }
             MavMessage::PARAM_REQUEST_READ(p)
                 if self.addressed_to_us(p.target_system, p.target_component) =>
             {
-                let name = p
-                    .param_id
-                    .to_str()
-                    .unwrap_or("")
-                    .trim_end_matches('\0')
-                    .to_string();
-                let by_name = crate::params::SPECS.iter().position(|s| s.name == name);
+                let by_name = params::spec_index(&param_id(&p.param_id));
                 let i = if p.param_index >= 0 {
                     Some(p.param_index as usize)
                 } else {
                     by_name
                 };
-                if let Some(i) = i.filter(|i| *i < crate::params::SPECS.len()) {
+                if let Some(i) = i.filter(|i| *i < params::SPECS.len()) {
                     self.send_param(i);
                 }
             }
             MavMessage::PARAM_SET(p)
                 if self.addressed_to_us(p.target_system, p.target_component) =>
             {
-                let name = p
-                    .param_id
-                    .to_str()
-                    .unwrap_or("")
-                    .trim_end_matches('\0')
-                    .to_string();
-                let value = match crate::params::SPECS.iter().find(|s| s.name == name) {
+                let name = param_id(&p.param_id);
+                let value = match params::spec_index(&name).map(|i| &params::SPECS[i]) {
                     // INT32 parameters travel bit-cast in the float field.
                     Some(s)
                         if s.integer && p.param_type == apm::MavParamType::MAV_PARAM_TYPE_INT32 =>
@@ -901,7 +895,7 @@ impl Core {
                         tracing::warn!("PARAM_SET: {e}");
                         self.status_text(apm::MavSeverity::MAV_SEVERITY_WARNING, &e);
                         // The protocol answers a refused set with the unchanged value.
-                        if let Some(i) = crate::params::SPECS.iter().position(|s| s.name == name) {
+                        if let Some(i) = params::spec_index(&name) {
                             self.send_param(i);
                         }
                     }
@@ -1425,7 +1419,7 @@ impl Core {
         };
         let msg = MavMessage::PARAM_VALUE(apm::PARAM_VALUE_DATA {
             param_value,
-            param_count: crate::params::SPECS.len() as u16,
+            param_count: params::SPECS.len() as u16,
             param_index: i as u16,
             param_id: spec.name.into(),
             param_type,
