@@ -7,7 +7,7 @@
 //! Usable in-process ([`spawn`]) or as `avoharvest-sitl autopilot`.
 
 use avoharvest::link::address::LinkAddress;
-use avoharvest::link::codec::{decode, encode};
+use avoharvest::link::codec::{command_int_as_long, decode, encode};
 use avoharvest::link::flavour::{Flavour, AUTOPILOT_COMPONENT};
 use avoharvest::link::transport;
 use mavlink::dialects::ardupilotmega::{self as apm, MavCmd, MavMessage, MavResult};
@@ -384,6 +384,7 @@ impl Mock {
         }
         match msg {
             MavMessage::COMMAND_LONG(c) => self.on_command(&h, &c),
+            MavMessage::COMMAND_INT(c) => self.on_command(&h, &command_int_as_long(&c)),
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) => self.on_target(&t),
             #[allow(deprecated)]
             MavMessage::REQUEST_DATA_STREAM(r) => self.on_data_stream(&r),

@@ -391,6 +391,16 @@ async fn ground_station_commands_are_answered_through_the_autopilot() {
         MavResult::MAV_RESULT_ACCEPTED
     );
     next_event(&mut ev, 2.0, |e| *e == Event::Abort).await;
+    // COMMAND_INT gets the same treatment as COMMAND_LONG.
+    let int = MavMessage::COMMAND_INT(apm::COMMAND_INT_DATA {
+        command: MavCmd::MAV_CMD_USER_2,
+        target_system: 1,
+        target_component: 191,
+        ..Default::default()
+    });
+    gcs_send(gcs, mock_addr, 255, &int).await;
+    let (res, _) = gcs_recv(gcs, 3.0, ack_for(MavCmd::MAV_CMD_USER_2)).await;
+    assert_eq!(res, MavResult::MAV_RESULT_ACCEPTED);
     // A system that is not a configured ground station is refused, not ignored.
     assert_eq!(
         gcs_command(gcs, mock_addr, 42, MavCmd::MAV_CMD_USER_1, 0.0, 0.0).await,

@@ -99,6 +99,26 @@ pub fn encode_signed(
     out
 }
 
+/// A COMMAND_INT as the equivalent COMMAND_LONG (x and y as plain numbers, no frame), so
+/// one handler serves both; the ACK protocol is the same.
+pub fn command_int_as_long(
+    c: &mavlink::dialects::ardupilotmega::COMMAND_INT_DATA,
+) -> mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+    mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+        param1: c.param1,
+        param2: c.param2,
+        param3: c.param3,
+        param4: c.param4,
+        param5: c.x as f32,
+        param6: c.y as f32,
+        param7: c.z,
+        command: c.command,
+        target_system: c.target_system,
+        target_component: c.target_component,
+        confirmation: 0,
+    }
+}
+
 /// True when the frame carries a MAVLink 2 signature.
 pub fn is_signed(frame: &[u8]) -> bool {
     frame.first() == Some(&V2_MAGIC) && frame.get(2).is_some_and(|f| f & INCOMPAT_SIGNED != 0)

@@ -21,7 +21,7 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::time::Instant;
 
 use super::address::LinkAddress;
-use super::codec::{decode_verified, encode_signed, is_signed};
+use super::codec::{command_int_as_long, decode_verified, encode_signed, is_signed};
 use super::command::{CommandOutcome, CommandPolicy, CommandStep, PendingCommand};
 use super::flavour::{Flavour, AUTOPILOT_COMPONENT};
 use super::transport::{self, TransportError};
@@ -781,6 +781,10 @@ impl Core {
                 tracing::debug!("{e}");
                 return;
             }
+        };
+        let msg = match msg {
+            MavMessage::COMMAND_INT(c) => MavMessage::COMMAND_LONG(command_int_as_long(&c)),
+            other => other,
         };
         let unsigned_refused = self
             .cfg
