@@ -14,6 +14,7 @@ pub mod frames;
 pub mod kinematics;
 pub mod link;
 pub mod params;
+pub mod perception;
 pub mod plot;
 pub mod robot;
 pub mod state;

@@ -1,0 +1,424 @@
+//! From an instance mask and the aligned depth image to a fruit pose in the camera frame
+//! (paper, Section III-B): masked depth -> 3D points -> histogram filtering on the distance
+//! to the camera -> cluster centroid -> oriented bounding box by PCA with deterministic axes
+//! -> Euler angles.
+//!
+//! One improvement over the paper: the camera sees only the front surface, so the centroid
+//! of the points lies in front of the fruit's centre. For pixel-sampled points on a convex
+//! roughly spherical surface of radius R the offset is 2R/3 along the viewing ray (the mean
+//! height of a hemisphere over its projected disc), and R follows from the lateral spread of
+//! the points (a disc of radius R has a standard deviation of R/2 along any axis).
+//!
+//! Pure: images in, poses out. Camera optical frame, metres.
+
+use nalgebra::{Matrix3, Point3, Rotation3, SymmetricEigen, Vector3};
+
+use crate::config::IntrinsicsConfig;
+
+/// Settings of the point-cloud filtering.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseSettings {
+    /// Depth values outside this range are ignored (m).
+    pub depth_range_m: [f64; 2],
+    /// Histogram bin of the distance to the camera (m).
+    pub bin_m: f64,
+    /// Largest depth extent a fruit can have (m); the cluster never grows past it.
+    pub max_extent_m: f64,
+    /// Empty bins tolerated inside a cluster (depth holes, noise).
+    pub gap_bins: usize,
+    /// Fewest points for a pose.
+    pub min_points: usize,
+    /// Move the centroid back by the visible-surface bias (see the module docs).
+    pub surface_correction: bool,
+}
+
+impl Default for PoseSettings {
+    fn default() -> Self {
+        Self {
+            depth_range_m: [0.17, 2.0],
+            bin_m: 0.005,
+            max_extent_m: 0.12,
+            gap_bins: 2,
+            min_points: 30,
+            surface_correction: true,
+        }
+    }
+}
+
+/// Why no pose came out of a detection.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PoseError {
+    /// The image sizes do not match the intrinsics.
+    #[error("depth has {got} pixels, the intrinsics say {want}")]
+    SizeMismatch {
+        /// Pixels given.
+        got: usize,
+        /// Pixels expected.
+        want: usize,
+    },
+    /// Too few valid depth pixels under the mask.
+    #[error("only {0} valid depth points under the mask")]
+    TooFewPoints(usize),
+}
+
+/// A fruit's pose in the camera frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FruitPose {
+    /// Estimated fruit centre (m).
+    pub center_m: Point3<f64>,
+    /// Centroid of the kept surface points, before the surface correction (m).
+    pub centroid_m: Point3<f64>,
+    /// Box axes as columns, each the principal axis closest to the camera's x, y, z.
+    pub axes: Rotation3<f64>,
+    /// Euler angles of `axes`: roll (x), pitch (y), yaw (z), Z-Y-X order (rad).
+    pub euler_rad: [f64; 3],
+    /// Full box sizes along the axes (m).
+    pub extents_m: [f64; 3],
+    /// Points kept by the histogram filter.
+    pub points: usize,
+    /// Points under the mask with valid depth.
+    pub candidates: usize,
+}
+
+/// Back-projects the masked pixels with valid depth. `mask[i]` and `depth[i]` are row-major
+/// images of the intrinsics' size; `depth_scale` converts raw units to metres (0.001 for Z16 mm).
+pub fn masked_points(
+    mask: &[bool],
+    depth: &[u16],
+    depth_scale: f64,
+    k: &IntrinsicsConfig,
+    range_m: [f64; 2],
+) -> Result<Vec<Point3<f64>>, PoseError> {
+    let want = (k.width * k.height) as usize;
+    if depth.len() != want || mask.len() != want {
+        return Err(PoseError::SizeMismatch {
+            got: depth.len().min(mask.len()),
+            want,
+        });
+    }
+    let w = k.width as usize;
+    let mut pts = Vec::new();
+    for (i, (&m, &d)) in mask.iter().zip(depth).enumerate() {
+        if !m || d == 0 {
+            continue;
+        }
+        let z = f64::from(d) * depth_scale;
+        if !(range_m[0]..=range_m[1]).contains(&z) {
+            continue;
+        }
+        let (u, v) = ((i % w) as f64, (i / w) as f64);
+        pts.push(Point3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z));
+    }
+    Ok(pts)
+}
+
+/// The paper's histogram filter: the densest distance-to-camera bin, grown to both sides
+/// while bins hold points (allowing `gap_bins` empty ones) and the extent stays below
+/// `max_extent_m`. Returns the kept points.
+pub fn histogram_filter(points: &[Point3<f64>], s: &PoseSettings) -> Vec<Point3<f64>> {
+    if points.is_empty() {
+        return Vec::new();
+    }
+    let r: Vec<f64> = points.iter().map(|p| p.coords.norm()).collect();
+    let lo = r.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = r.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let n = (((hi - lo) / s.bin_m).floor() as usize) + 1;
+    let mut hist = vec![0usize; n];
+    let bin = |x: f64| (((x - lo) / s.bin_m).floor() as usize).min(n - 1);
+    for &x in &r {
+        hist[bin(x)] += 1;
+    }
+    // Peak of the histogram smoothed over three bins, so one noisy bin does not win.
+    let smooth = |i: usize| {
+        hist[i.saturating_sub(1)..(i + 2).min(n)]
+            .iter()
+            .sum::<usize>()
+    };
+    let peak = (0..n)
+        .max_by_key(|&i| (smooth(i), std::cmp::Reverse(i)))
+        .unwrap_or(0);
+    let max_bins = (s.max_extent_m / s.bin_m).ceil() as usize;
+    let (mut a, mut b) = (peak, peak);
+    loop {
+        let grow = |from: usize, dir: isize| -> Option<usize> {
+            (1..=s.gap_bins + 1).find_map(|k| {
+                let j = from as isize + dir * k as isize;
+                (j >= 0 && (j as usize) < n && hist[j as usize] > 0).then_some(j as usize)
+            })
+        };
+        let left = grow(a, -1).filter(|&j| b - j < max_bins);
+        let right = grow(b, 1).filter(|&j| j - a < max_bins);
+        // Grow towards the fuller side first: the fruit is where the points are.
+        match (left, right) {
+            (Some(l), Some(rr)) if hist[l] >= hist[rr] => a = l,
+            (_, Some(rr)) => b = rr,
+            (Some(l), None) => a = l,
+            (None, None) => break,
+        }
+    }
+    points
+        .iter()
+        .zip(&r)
+        .filter(|(_, &x)| (a..=b).contains(&bin(x)))
+        .map(|(p, _)| *p)
+        .collect()
+}
+
+/// Orders PCA axes so that column i is the one closest to camera axis i, each pointing to
+/// the positive side of its camera axis, and the frame right-handed.
+pub fn deterministic_axes(eigvecs: &Matrix3<f64>) -> Rotation3<f64> {
+    const PERMS: [[usize; 3]; 6] = [
+        [0, 1, 2],
+        [0, 2, 1],
+        [1, 0, 2],
+        [1, 2, 0],
+        [2, 0, 1],
+        [2, 1, 0],
+    ];
+    let best = PERMS
+        .iter()
+        .max_by(|p, q| {
+            let score = |p: &[usize; 3]| (0..3).map(|i| eigvecs[(i, p[i])].abs()).sum::<f64>();
+            score(p).total_cmp(&score(q))
+        })
+        .copied()
+        .unwrap_or([0, 1, 2]);
+    let col = |i: usize| {
+        let c = eigvecs.column(best[i]).into_owned();
+        if c[i] < 0.0 {
+            -c
+        } else {
+            c
+        }
+    };
+    let x = col(0).normalize();
+    // Re-orthogonalise y against x, then z = x cross y: right-handed by construction.
+    let y0 = col(1);
+    let y = (y0 - x * x.dot(&y0)).normalize();
+    let z = x.cross(&y);
+    Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]))
+}
+
+/// Z-Y-X Euler angles (roll, pitch, yaw) of a rotation.
+pub fn euler_zyx(r: &Rotation3<f64>) -> [f64; 3] {
+    let m = r.matrix();
+    let pitch = (-m[(2, 0)]).clamp(-1.0, 1.0).asin();
+    [
+        m[(2, 1)].atan2(m[(2, 2)]),
+        pitch,
+        m[(1, 0)].atan2(m[(0, 0)]),
+    ]
+}
+
+/// Pose of one fruit from its kept points.
+pub fn pose_from_points(
+    points: &[Point3<f64>],
+    candidates: usize,
+    s: &PoseSettings,
+) -> Result<FruitPose, PoseError> {
+    if points.len() < s.min_points {
+        return Err(PoseError::TooFewPoints(points.len()));
+    }
+    let n = points.len() as f64;
+    let centroid = Point3::from(points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n);
+    let cov = points.iter().fold(Matrix3::zeros(), |a, p| {
+        let d = p - centroid;
+        a + d * d.transpose()
+    }) / n;
+    let eig = SymmetricEigen::new(cov);
+    let axes = deterministic_axes(&eig.eigenvectors);
+    // Extents along the chosen axes.
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in points {
+        let d = axes.inverse() * (p - centroid);
+        for i in 0..3 {
+            lo[i] = lo[i].min(d[i]);
+            hi[i] = hi[i].max(d[i]);
+        }
+    }
+    let extents_m = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+    let center = if s.surface_correction {
+        // Lateral spread around the viewing ray gives the radius (std = R/2 on a disc).
+        let ray = centroid.coords.normalize();
+        let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+        let e1 = ray.cross(&Vector3::y()).normalize();
+        let e2 = ray.cross(&e1);
+        for p in points {
+            let d = p - centroid;
+            let (a, b) = (d.dot(&e1), d.dot(&e2));
+            sxx += a * a;
+            syy += b * b;
+            sxy += a * b;
+        }
+        let (sxx, syy, sxy) = (sxx / n, syy / n, sxy / n);
+        // Smaller eigenvalue of the 2x2 lateral covariance: the fruit's short (depth-like) radius.
+        let tr = sxx + syy;
+        let det = sxx * syy - sxy * sxy;
+        let lmin = (tr / 2.0 - ((tr * tr / 4.0 - det).max(0.0)).sqrt()).max(0.0);
+        let radius = 2.0 * lmin.sqrt();
+        centroid + ray * (2.0 / 3.0 * radius)
+    } else {
+        centroid
+    };
+    Ok(FruitPose {
+        center_m: center,
+        centroid_m: centroid,
+        euler_rad: euler_zyx(&axes),
+        axes,
+        extents_m,
+        points: points.len(),
+        candidates,
+    })
+}
+
+/// The whole chain for one detection.
+pub fn estimate(
+    mask: &[bool],
+    depth: &[u16],
+    depth_scale: f64,
+    k: &IntrinsicsConfig,
+    s: &PoseSettings,
+) -> Result<FruitPose, PoseError> {
+    let pts = masked_points(mask, depth, depth_scale, k, s.depth_range_m)?;
+    let kept = histogram_filter(&pts, s);
+    pose_from_points(&kept, pts.len(), s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn k() -> IntrinsicsConfig {
+        IntrinsicsConfig {
+            width: 640,
+            height: 480,
+            fx: 615.0,
+            fy: 615.0,
+            cx: 320.0,
+            cy: 240.0,
+        }
+    }
+
+    /// Renders an ellipsoid (semi-axes `abc`, rotated by `rot`, centred at `c`) in front of a
+    /// wall at `wall_z`; the mask covers the fruit's silhouette dilated by `leak` pixels, so
+    /// some wall pixels leak in, as a real segmentation mask's edge does.
+    fn scene(
+        c: Vector3<f64>,
+        abc: [f64; 3],
+        rot: Rotation3<f64>,
+        wall_z: f64,
+        leak: i64,
+    ) -> (Vec<bool>, Vec<u16>) {
+        let k = k();
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut depth = vec![(wall_z * 1000.0) as u16; w * h];
+        let mut hit = vec![false; w * h];
+        let inv = rot.inverse();
+        let s = Vector3::new(1.0 / abc[0], 1.0 / abc[1], 1.0 / abc[2]);
+        for v in 0..h {
+            for u in 0..w {
+                let d = Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0)
+                    .normalize();
+                // Ray-ellipsoid: scale into the unit sphere.
+                let o = (inv * -c).component_mul(&s);
+                let dd = (inv * d).component_mul(&s);
+                let (a, b, cc) = (dd.dot(&dd), 2.0 * o.dot(&dd), o.dot(&o) - 1.0);
+                let disc = b * b - 4.0 * a * cc;
+                if disc >= 0.0 {
+                    let t = (-b - disc.sqrt()) / (2.0 * a);
+                    let z = (d * t).z;
+                    depth[v * w + u] = (z * 1000.0).round() as u16;
+                    hit[v * w + u] = true;
+                }
+            }
+        }
+        let mut mask = vec![false; w * h];
+        for v in 0..h as i64 {
+            for u in 0..w as i64 {
+                let near = (-leak..=leak).any(|dv| {
+                    (-leak..=leak).any(|du| {
+                        let (uu, vv) = (u + du, v + dv);
+                        uu >= 0
+                            && vv >= 0
+                            && uu < w as i64
+                            && vv < h as i64
+                            && hit[vv as usize * w + uu as usize]
+                    })
+                });
+                mask[v as usize * w + u as usize] = near;
+            }
+        }
+        (mask, depth)
+    }
+
+    #[test]
+    fn wall_leaks_are_filtered_and_the_centre_is_corrected() {
+        let c = Vector3::new(0.03, -0.02, 0.32);
+        let (mask, depth) = scene(c, [0.034, 0.048, 0.034], Rotation3::identity(), 0.60, 3);
+        let s = PoseSettings::default();
+        let p = estimate(&mask, &depth, 0.001, &k(), &s).unwrap();
+        assert!(p.candidates > p.points, "the wall leak should be cut");
+        let err = (p.center_m.coords - c).norm();
+        let raw = (p.centroid_m.coords - c).norm();
+        eprintln!(
+            "centre error {:.1} mm corrected, {:.1} mm uncorrected",
+            err * 1e3,
+            raw * 1e3
+        );
+        assert!(err < 0.004, "corrected centre off by {err} m");
+        assert!(
+            raw > 0.015,
+            "the surface centroid should be biased forward ({raw} m)"
+        );
+        // Long axis is vertical (camera y): the y extent is the largest.
+        assert!(
+            p.extents_m[1] > p.extents_m[0] && p.extents_m[1] > 0.08,
+            "{:?}",
+            p.extents_m
+        );
+    }
+
+    #[test]
+    fn axes_are_deterministic_and_right_handed() {
+        // Eigenvectors in shuffled order with flipped signs: same box axes.
+        let m = Matrix3::from_columns(&[-Vector3::z(), Vector3::x(), -Vector3::y()]);
+        let r = deterministic_axes(&m);
+        assert!((r.matrix() - Matrix3::identity()).norm() < 1e-12);
+        assert!((r.matrix().determinant() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_tilted_fruit_gives_its_roll() {
+        let rot = Rotation3::from_euler_angles(0.0, 0.0, 0.35);
+        let c = Vector3::new(0.0, 0.0, 0.30);
+        let (mask, depth) = scene(c, [0.033, 0.05, 0.033], rot, 0.8, 0);
+        let p = estimate(&mask, &depth, 0.001, &k(), &PoseSettings::default()).unwrap();
+        // The long axis is tilted 0.35 rad in the image plane: yaw about the optical axis.
+        assert!((p.euler_rad[2] - 0.35).abs() < 0.05, "{:?}", p.euler_rad);
+    }
+
+    #[test]
+    fn no_valid_depth_is_an_error_not_a_panic() {
+        let k = k();
+        let n = (k.width * k.height) as usize;
+        let e = estimate(
+            &vec![true; n],
+            &vec![0; n],
+            0.001,
+            &k,
+            &PoseSettings::default(),
+        )
+        .unwrap_err();
+        assert_eq!(e, PoseError::TooFewPoints(0));
+        let e = estimate(
+            &[true; 10],
+            &[1000; 10],
+            0.001,
+            &k,
+            &PoseSettings::default(),
+        )
+        .unwrap_err();
+        assert!(matches!(e, PoseError::SizeMismatch { .. }));
+    }
+}
