@@ -5,4 +5,6 @@
 
 pub mod autopilot;
 pub mod flight;
+pub mod frames;
 pub mod multicopter;
+pub mod orchard;

@@ -25,6 +25,22 @@ enum Stack {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Render one RGB-D frame of a seeded orchard scene: color.png, depth.png (16-bit mm),
+    /// intrinsics.yaml and truth.json.
+    Render {
+        /// Scene seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output folder (created).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Camera pose in the scene: x,y,z (m), roll,pitch,yaw (rad) of the optical frame.
+        #[arg(long, allow_hyphen_values = true, default_value = "0,0,0,0,0,0")]
+        pose: String,
+        /// Avocados in the scene.
+        #[arg(long, default_value_t = 6)]
+        fruits: usize,
+    },
     /// The SITL mock flight: mock autopilot and companion over a real socket; take off,
     /// approach the tree in bounded steps, hover under the drift guard, land.
     Flight {
@@ -76,6 +92,31 @@ async fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match Cli::parse().command {
+        Command::Render {
+            seed,
+            out,
+            pose,
+            fruits,
+        } => {
+            let v: Vec<f64> = pose
+                .split(',')
+                .map(|t| t.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+                .collect::<Option<_>>()
+                .filter(|v: &Vec<f64>| v.len() == 6)
+                .with_context(|| {
+                    format!("--pose: '{pose}' must be six finite numbers x,y,z,roll,pitch,yaw")
+                })?;
+            if !(1..=50).contains(&fruits) {
+                anyhow::bail!("--fruits must be in 1..=50 (got {fruits})");
+            }
+            let k = avoharvest::config::Config::builtin()?.camera.intrinsics;
+            let scene = avoharvest_sitl::orchard::Scene::generate(seed, fruits);
+            let cam = avoharvest_sitl::orchard::camera_pose([v[0], v[1], v[2]], [v[3], v[4], v[5]]);
+            let frame = avoharvest_sitl::orchard::render(&scene, &k, &cam);
+            avoharvest_sitl::frames::write_frame(&out, &frame, &k)?;
+            println!("{}: {} fruits in view", out.display(), frame.truth.len());
+            Ok(())
+        }
         Command::Flight {
             config,
             tlog,

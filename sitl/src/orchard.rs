@@ -1,0 +1,627 @@
+//! The simulated orchard and its RGB-D camera: a seeded canopy of leaves and branches with
+//! egg-shaped avocados on peduncles, ray cast at 640x480 into colour and depth aligned to
+//! colour, with a D435-like depth error model (noise growing with distance squared, minimum
+//! range, dropouts at depth edges).
+//!
+//! World frame = the camera's optical frame at the default pose (x right, y down, z forward);
+//! `render` takes any camera pose, so a flying vehicle sees what it would see.
+
+use avoharvest::config::IntrinsicsConfig;
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// One avocado.
+#[derive(Debug, Clone)]
+pub struct Fruit {
+    /// Index in the scene.
+    pub id: usize,
+    /// Centre (world, m).
+    pub center: Point3<f64>,
+    /// Fruit frame -> world; the long axis is the frame's y (pointing to the stem end: up).
+    pub rot: Rotation3<f64>,
+    /// Equatorial radius (m).
+    pub radius: f64,
+    /// Half length towards the stem (m).
+    pub half_top: f64,
+    /// Half length away from the stem (m); larger: the egg's broad end.
+    pub half_bottom: f64,
+    /// Skin colour (linear RGB 0..1).
+    pub color: [f64; 3],
+}
+
+#[derive(Debug, Clone)]
+enum Shape {
+    /// An elliptical disc: centre, normal, in-plane axes (with half lengths).
+    Leaf {
+        c: Point3<f64>,
+        n: Vector3<f64>,
+        u: Vector3<f64>,
+        v: Vector3<f64>,
+        a: f64,
+        b: f64,
+    },
+    /// A capsule (branch, peduncle).
+    Stick {
+        a: Point3<f64>,
+        b: Point3<f64>,
+        r: f64,
+    },
+    /// Index into `fruits`.
+    Fruit(usize),
+}
+
+#[derive(Debug, Clone)]
+struct Object {
+    shape: Shape,
+    color: [f64; 3],
+    /// Bounding sphere for culling.
+    center: Point3<f64>,
+    radius: f64,
+}
+
+/// A generated scene.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    /// The avocados.
+    pub fruits: Vec<Fruit>,
+    objects: Vec<Object>,
+    sun: Vector3<f64>,
+    ambient: f64,
+    seed: u64,
+}
+
+fn unit(rng: &mut StdRng) -> Vector3<f64> {
+    loop {
+        let v = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let n = v.norm();
+        if n > 0.1 && n <= 1.0 {
+            return v / n;
+        }
+    }
+}
+
+impl Scene {
+    /// A canopy in front of the default camera: `fruits` avocados 0.25-0.9 m ahead among leaves.
+    pub fn generate(seed: u64, fruits: usize) -> Self {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut objects = Vec::new();
+        let mut fr = Vec::new();
+        // Branches hanging through the canopy.
+        for _ in 0..rng.random_range(3..7) {
+            let a = Point3::new(
+                rng.random_range(-0.8..0.8),
+                -0.7,
+                rng.random_range(0.4..1.4),
+            );
+            let b = a + Vector3::new(
+                rng.random_range(-0.4..0.4),
+                1.4,
+                rng.random_range(-0.3..0.3),
+            );
+            let r = rng.random_range(0.008..0.02);
+            objects.push(stick(a, b, r, [0.25, 0.17, 0.10]));
+        }
+        for id in 0..fruits {
+            let length = rng.random_range(0.07..0.11);
+            let radius = length / 2.0 * rng.random_range(0.62..0.74);
+            let center = Point3::new(
+                rng.random_range(-0.22..0.22),
+                rng.random_range(-0.15..0.18),
+                rng.random_range(0.25..0.9),
+            );
+            // Hanging, tilted up to ~25 deg.
+            let tilt = UnitQuaternion::from_euler_angles(
+                rng.random_range(-0.45..0.45),
+                rng.random_range(-3.1..3.1),
+                rng.random_range(-0.45..0.45),
+            );
+            // Fruit y axis points up (world -y) towards the stem.
+            let rot = tilt.to_rotation_matrix()
+                * Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+            let half_bottom = length * 0.54;
+            let half_top = length - half_bottom;
+            let shade = rng.random_range(0.0..1.0);
+            // Hass (near black-purple) to Fuerte/Bacon (green).
+            let color = [
+                0.05 + 0.18 * shade,
+                0.08 + 0.30 * shade,
+                0.03 + 0.06 * shade,
+            ];
+            let f = Fruit {
+                id,
+                center,
+                rot,
+                radius,
+                half_top,
+                half_bottom,
+                color,
+            };
+            // Peduncle from the stem end up to a branch.
+            let stem_end = center + rot * Vector3::new(0.0, half_top, 0.0);
+            let top = stem_end
+                + Vector3::new(
+                    rng.random_range(-0.03..0.03),
+                    -rng.random_range(0.08..0.16),
+                    rng.random_range(-0.03..0.03),
+                );
+            objects.push(stick(stem_end, top, 0.004, [0.30, 0.28, 0.12]));
+            objects.push(Object {
+                shape: Shape::Fruit(id),
+                color,
+                center,
+                radius: half_bottom.max(radius) * 1.01,
+            });
+            fr.push(f);
+        }
+        // Leaves: elliptical discs, denser at the back and around the fruit.
+        for _ in 0..rng.random_range(260..420) {
+            let c = Point3::new(
+                rng.random_range(-1.1..1.1),
+                rng.random_range(-0.8..0.8),
+                rng.random_range(0.2..2.2),
+            );
+            let n = unit(&mut rng);
+            let u = n.cross(&unit(&mut rng)).normalize();
+            let v = n.cross(&u);
+            let (a, b) = (rng.random_range(0.05..0.10), rng.random_range(0.02..0.04));
+            let g = rng.random_range(0.0..1.0);
+            let color = [0.06 + 0.12 * g, 0.20 + 0.25 * g, 0.05 + 0.08 * g];
+            objects.push(Object {
+                shape: Shape::Leaf { c, n, u, v, a, b },
+                color,
+                center: c,
+                radius: a,
+            });
+        }
+        let sun = Vector3::new(
+            rng.random_range(-0.6..0.6),
+            -1.0,
+            rng.random_range(-0.8..0.2),
+        )
+        .normalize();
+        Scene {
+            fruits: fr,
+            objects,
+            sun,
+            ambient: rng.random_range(0.25..0.45),
+            seed,
+        }
+    }
+}
+
+fn stick(a: Point3<f64>, b: Point3<f64>, r: f64, color: [f64; 3]) -> Object {
+    Object {
+        shape: Shape::Stick { a, b, r },
+        color,
+        center: Point3::from((a.coords + b.coords) / 2.0),
+        radius: (b - a).norm() / 2.0 + r,
+    }
+}
+
+/// Ray hit: distance along the ray and outward normal.
+type Hit = (f64, Vector3<f64>);
+
+fn hit_sphere_bound(o: &Point3<f64>, d: &Vector3<f64>, c: &Point3<f64>, r: f64) -> bool {
+    let oc = o - c;
+    let b = oc.dot(d);
+    let cc = oc.norm_squared() - r * r;
+    b * b - cc >= 0.0 && (-b + (b * b - cc).max(0.0).sqrt()) > 0.0
+}
+
+fn hit_ellipsoid(
+    o: &Vector3<f64>,
+    d: &Vector3<f64>,
+    s: &Vector3<f64>,
+) -> Option<(f64, Vector3<f64>)> {
+    // In fruit coordinates: scale the ellipsoid to the unit sphere.
+    let (os, ds) = (o.component_div(s), d.component_div(s));
+    let (a, b, c) = (ds.dot(&ds), 2.0 * os.dot(&ds), os.dot(&os) - 1.0);
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = (-b - disc.sqrt()) / (2.0 * a);
+    if t <= 1e-6 {
+        return None;
+    }
+    let p = o + d * t;
+    Some((t, p.component_div(&s.component_mul(s))))
+}
+
+fn hit_fruit(f: &Fruit, o: &Point3<f64>, d: &Vector3<f64>) -> Option<Hit> {
+    // Two half-ellipsoids sharing the equator: the stem half (y > 0) and the broad half.
+    let inv = f.rot.inverse();
+    let (ol, dl) = (inv * (o - f.center), inv * d);
+    let mut best: Option<Hit> = None;
+    for (half, upper) in [(f.half_top, true), (f.half_bottom, false)] {
+        let s = Vector3::new(f.radius, half, f.radius);
+        if let Some((t, n)) = hit_ellipsoid(&ol, &dl, &s) {
+            let y = ol.y + dl.y * t;
+            if (y >= 0.0) == upper && best.is_none_or(|b| t < b.0) {
+                best = Some((t, (f.rot * n).normalize()));
+            }
+        }
+    }
+    best
+}
+
+fn hit_object(obj: &Object, fruits: &[Fruit], o: &Point3<f64>, d: &Vector3<f64>) -> Option<Hit> {
+    match &obj.shape {
+        Shape::Leaf { c, n, u, v, a, b } => {
+            let den = n.dot(d);
+            if den.abs() < 1e-9 {
+                return None;
+            }
+            let t = (c - o).dot(n) / den;
+            if t <= 1e-6 {
+                return None;
+            }
+            let p = o + d * t - c;
+            let (x, y) = (p.dot(u) / a, p.dot(v) / b);
+            (x * x + y * y <= 1.0).then(|| (t, if den < 0.0 { *n } else { -n }))
+        }
+        Shape::Stick { a, b, r } => hit_capsule(o, d, a, b, *r),
+        Shape::Fruit(i) => hit_fruit(&fruits[*i], o, d),
+    }
+}
+
+fn hit_capsule(
+    o: &Point3<f64>,
+    d: &Vector3<f64>,
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    r: f64,
+) -> Option<Hit> {
+    // Closest approach of the ray to the segment, then the exact sphere at that point: fine
+    // for thin sticks, whose silhouettes are a few pixels wide.
+    let ab = b - a;
+    let ao = o - a;
+    let (abab, abd, abao) = (ab.dot(&ab), ab.dot(d), ab.dot(&ao));
+    let (dd, dao) = (d.dot(d), d.dot(&ao));
+    let den = abab * dd - abd * abd;
+    let s = if den.abs() < 1e-12 {
+        0.0
+    } else {
+        ((abao * dd - abd * dao) / den).clamp(0.0, 1.0)
+    };
+    let q = a + ab * s;
+    let oq = o - q;
+    let bb = oq.dot(d);
+    let cc = oq.norm_squared() - r * r;
+    let disc = bb * bb - cc;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = -bb - disc.sqrt();
+    (t > 1e-6).then(|| (t, ((o + d * t) - q).normalize()))
+}
+
+/// Per-fruit ground truth of a rendered frame.
+#[derive(Debug, Clone, Serialize)]
+pub struct FruitTruth {
+    /// Fruit index in the scene.
+    pub id: usize,
+    /// Centre in the camera optical frame (m).
+    pub center_cam_m: [f64; 3],
+    /// Fruit axes in the camera frame as Z-Y-X Euler angles (roll, pitch, yaw; rad).
+    pub euler_rad: [f64; 3],
+    /// Visible pixels over pixels it would cover unoccluded.
+    pub visible_fraction: f64,
+    /// Box of the visible pixels `[x1, y1, x2, y2]`.
+    pub bbox_px: [u32; 4],
+    /// Visible pixels.
+    pub visible_px: usize,
+}
+
+/// A rendered RGB-D frame.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// RGB8, row-major.
+    pub color: Vec<u8>,
+    /// Depth along the optical axis (mm), aligned to colour; 0 = no data.
+    pub depth_mm: Vec<u16>,
+    /// Per pixel: index of the visible fruit + 1, or 0.
+    pub fruit_id: Vec<u16>,
+    /// Fruits in view.
+    pub truth: Vec<FruitTruth>,
+}
+
+/// Renders `scene` from a camera at `cam_to_world` (optical frame).
+pub fn render(scene: &Scene, k: &IntrinsicsConfig, cam_to_world: &Isometry3<f64>) -> Frame {
+    let (w, h) = (k.width as usize, k.height as usize);
+    let o = Point3::from(cam_to_world.translation.vector);
+    let ray = |u: f64, v: f64| {
+        (cam_to_world.rotation * Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0))
+            .normalize()
+    };
+    let fwd = cam_to_world.rotation * Vector3::z();
+    // Cull to objects in front of the camera.
+    let visible: Vec<&Object> = scene
+        .objects
+        .iter()
+        .filter(|ob| (ob.center - o).dot(&fwd) > -ob.radius)
+        .collect();
+    let rows: Vec<(Vec<u8>, Vec<u16>, Vec<u16>, Vec<u16>)> = (0..h)
+        .into_par_iter()
+        .map(|v| {
+            let mut rng = StdRng::seed_from_u64(scene.seed.wrapping_mul(0x9E37_79B9) ^ v as u64);
+            let mut color = Vec::with_capacity(w * 3);
+            let mut depth = Vec::with_capacity(w);
+            let mut ids = Vec::with_capacity(w);
+            let mut alone = Vec::with_capacity(w);
+            for u in 0..w {
+                let d = ray(u as f64 + 0.5, v as f64 + 0.5);
+                let mut best: Option<(f64, Vector3<f64>, &Object)> = None;
+                // Which fruit (if any) this ray would hit with nothing in front: occlusion truth.
+                let mut first_fruit: Option<(f64, usize)> = None;
+                for ob in &visible {
+                    if !hit_sphere_bound(&o, &d, &ob.center, ob.radius) {
+                        continue;
+                    }
+                    if let Some((t, n)) = hit_object(ob, &scene.fruits, &o, &d) {
+                        if let Shape::Fruit(i) = ob.shape {
+                            if first_fruit.is_none_or(|f| t < f.0) {
+                                first_fruit = Some((t, i));
+                            }
+                        }
+                        if best.is_none_or(|b| t < b.0) {
+                            best = Some((t, n, ob));
+                        }
+                    }
+                }
+                alone.push(first_fruit.map_or(0, |f| f.1 as u16 + 1));
+                let (rgb, z, id) = match best {
+                    Some((t, n, ob)) => {
+                        let lambert = (-n.dot(&scene.sun)).max(0.0);
+                        let l = scene.ambient + (1.0 - scene.ambient) * lambert;
+                        let noise = 1.0 + rng.random_range(-0.04..0.04);
+                        let rgb = ob.color.map(|c| (c * l * noise).clamp(0.0, 1.0));
+                        let z = (d * t).dot(&fwd);
+                        let id = if let Shape::Fruit(i) = ob.shape {
+                            i as u16 + 1
+                        } else {
+                            0
+                        };
+                        (rgb, z, id)
+                    }
+                    None => (background(&d, scene.seed), 0.0, 0),
+                };
+                for c in rgb {
+                    // sRGB-ish gamma for the stored 8-bit image.
+                    color.push((c.powf(1.0 / 2.2) * 255.0).round() as u8);
+                }
+                depth.push(depth_model(z, &mut rng));
+                ids.push(id);
+            }
+            (color, depth, ids, alone)
+        })
+        .collect();
+    let mut color = Vec::with_capacity(w * h * 3);
+    let mut depth_mm = Vec::with_capacity(w * h);
+    let mut fruit_id = Vec::with_capacity(w * h);
+    let mut alone = Vec::with_capacity(w * h);
+    for (c, d, i, a) in rows {
+        color.extend(c);
+        depth_mm.extend(d);
+        fruit_id.extend(i);
+        alone.extend(a);
+    }
+    edge_dropouts(&mut depth_mm, w, h, scene.seed);
+    let truth = truth(scene, cam_to_world, &fruit_id, &alone, w);
+    Frame {
+        width: k.width,
+        height: k.height,
+        color,
+        depth_mm,
+        fruit_id,
+        truth,
+    }
+}
+
+/// Beyond the canopy: other trees (mottled foliage, no depth: too far) and sky above them.
+fn background(d: &Vector3<f64>, seed: u64) -> [f64; 3] {
+    // Value noise on a coarse grid of view directions.
+    let cell = |x: f64, y: f64| {
+        let h = ((x.floor() as i64).wrapping_mul(73_856_093)
+            ^ (y.floor() as i64).wrapping_mul(19_349_663)
+            ^ seed as i64) as u64;
+        (h.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f64 / (1u64 << 24) as f64
+    };
+    // Bilinear between cell values, so the foliage is blotchy rather than blocky.
+    let smooth = |x: f64, y: f64| {
+        let (fx, fy) = (x - x.floor(), y - y.floor());
+        let (a, b) = (cell(x, y), cell(x + 1.0, y));
+        let (c, e) = (cell(x, y + 1.0), cell(x + 1.0, y + 1.0));
+        (a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + e * fx) * fy
+    };
+    let (x, y) = (d.x / d.z.max(0.05) * 9.0, d.y / d.z.max(0.05) * 9.0);
+    let n = 0.6 * smooth(x, y) + 0.4 * smooth(x * 3.1, y * 3.1);
+    let horizon = -0.35 + 0.1 * cell(x * 0.5, 0.0);
+    if d.y / d.z.max(0.05) < horizon {
+        [0.55 + 0.1 * n, 0.65 + 0.1 * n, 0.80]
+    } else {
+        [0.10 + 0.12 * n, 0.16 + 0.20 * n, 0.06 + 0.06 * n]
+    }
+}
+
+/// D435-like depth: Gaussian noise with sigma = 0.5 mm + 4 mm * z^2 (z in m), nothing under
+/// the 0.17 m minimum range or past 6 m, 0.5 % random dropouts.
+fn depth_model(z: f64, rng: &mut StdRng) -> u16 {
+    if !(0.17..=6.0).contains(&z) || rng.random_bool(0.005) {
+        return 0;
+    }
+    let sigma = 0.0005 + 0.004 * z * z;
+    let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random_range(0.0..1.0));
+    let g = (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos();
+    ((z + sigma * g) * 1000.0).round().clamp(0.0, 65_535.0) as u16
+}
+
+/// Stereo matching fails at depth discontinuities: drop half the pixels next to a jump of
+/// more than 3 cm.
+fn edge_dropouts(depth: &mut [u16], w: usize, h: usize, seed: u64) {
+    let mut rng = StdRng::seed_from_u64(seed ^ 0xED6E);
+    let src = depth.to_vec();
+    for v in 1..h - 1 {
+        for u in 1..w - 1 {
+            let i = v * w + u;
+            let z = i32::from(src[i]);
+            if z == 0 {
+                continue;
+            }
+            let jump = [i - 1, i + 1, i - w, i + w]
+                .iter()
+                .any(|&j| (i32::from(src[j]) - z).abs() > 30);
+            if jump && rng.random_bool(0.5) {
+                depth[i] = 0;
+            }
+        }
+    }
+}
+
+fn truth(
+    scene: &Scene,
+    cam_to_world: &Isometry3<f64>,
+    ids: &[u16],
+    alone: &[u16],
+    w: usize,
+) -> Vec<FruitTruth> {
+    let world_to_cam = cam_to_world.inverse();
+    scene
+        .fruits
+        .iter()
+        .filter_map(|f| {
+            let tag = f.id as u16 + 1;
+            let unoccluded = alone.iter().filter(|&&a| a == tag).count();
+            let mut n = 0;
+            let (mut x1, mut y1, mut x2, mut y2) = (u32::MAX, u32::MAX, 0, 0);
+            for (i, _) in ids.iter().enumerate().filter(|(_, &id)| id == tag) {
+                let (x, y) = ((i % w) as u32, (i / w) as u32);
+                n += 1;
+                x1 = x1.min(x);
+                y1 = y1.min(y);
+                x2 = x2.max(x);
+                y2 = y2.max(y);
+            }
+            if n == 0 {
+                return None;
+            }
+            let c = world_to_cam * f.center;
+            let r = world_to_cam.rotation.to_rotation_matrix() * f.rot;
+            let m = r.matrix();
+            let euler = [
+                m[(2, 1)].atan2(m[(2, 2)]),
+                (-m[(2, 0)]).clamp(-1.0, 1.0).asin(),
+                m[(1, 0)].atan2(m[(0, 0)]),
+            ];
+            Some(FruitTruth {
+                id: f.id,
+                center_cam_m: [c.x, c.y, c.z],
+                euler_rad: euler,
+                visible_fraction: n as f64 / unoccluded.max(1) as f64,
+                bbox_px: [x1, y1, x2 + 1, y2 + 1],
+                visible_px: n,
+            })
+        })
+        .collect()
+}
+
+/// A camera pose from position (m) and roll, pitch, yaw (rad) of the optical frame.
+pub fn camera_pose(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn k() -> IntrinsicsConfig {
+        IntrinsicsConfig {
+            width: 320,
+            height: 240,
+            fx: 307.5,
+            fy: 307.5,
+            cx: 160.0,
+            cy: 120.0,
+        }
+    }
+
+    #[test]
+    fn same_seed_same_frame() {
+        let s = Scene::generate(5, 4);
+        let a = render(&s, &k(), &Isometry3::identity());
+        let b = render(&Scene::generate(5, 4), &k(), &Isometry3::identity());
+        assert_eq!(a.color, b.color);
+        assert_eq!(a.depth_mm, b.depth_mm);
+    }
+
+    #[test]
+    fn a_lone_fruit_renders_where_and_how_far_it_is() {
+        let mut s = Scene::generate(1, 1);
+        s.objects.retain(|o| matches!(o.shape, Shape::Fruit(_)));
+        let f = render(&s, &k(), &Isometry3::identity());
+        let t = &f.truth[0];
+        assert!((t.visible_fraction - 1.0).abs() < 1e-9);
+        // The nearest depth under the fruit is its front surface: centre z minus about a radius.
+        let zmin = f
+            .depth_mm
+            .iter()
+            .zip(&f.fruit_id)
+            .filter(|(d, id)| **id == 1 && **d > 0)
+            .map(|(d, _)| *d)
+            .min()
+            .unwrap();
+        let fr = &s.fruits[0];
+        let expect = (fr.center.z - fr.radius) * 1000.0;
+        assert!(
+            (f64::from(zmin) - expect).abs() < fr.half_bottom * 1000.0,
+            "{zmin} vs {expect}"
+        );
+        // Its projected centre lies inside its box.
+        let (u, v) = (
+            k().fx * t.center_cam_m[0] / t.center_cam_m[2] + k().cx,
+            k().fy * t.center_cam_m[1] / t.center_cam_m[2] + k().cy,
+        );
+        assert!(
+            u >= f64::from(t.bbox_px[0])
+                && u <= f64::from(t.bbox_px[2])
+                && v >= f64::from(t.bbox_px[1])
+                && v <= f64::from(t.bbox_px[3])
+        );
+    }
+
+    #[test]
+    fn leaves_occlude_fruit_and_depth_noise_grows_with_distance() {
+        let s = Scene::generate(9, 6);
+        let f = render(&s, &k(), &Isometry3::identity());
+        assert!(!f.truth.is_empty());
+        assert!(
+            f.truth.iter().any(|t| t.visible_fraction < 0.999),
+            "some fruit should be partly hidden"
+        );
+        let mut rng = StdRng::seed_from_u64(1);
+        let spread = |z: f64, rng: &mut StdRng| {
+            let v: Vec<f64> = (0..2000)
+                .map(|_| f64::from(depth_model(z, rng)))
+                .filter(|d| *d > 0.0)
+                .collect();
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            (v.iter().map(|d| (d - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt()
+        };
+        assert!(spread(1.5, &mut rng) > 3.0 * spread(0.3, &mut rng));
+        assert_eq!(depth_model(0.1, &mut rng), 0);
+    }
+}
