@@ -337,6 +337,14 @@ pub struct Frame {
     pub truth: Vec<FruitTruth>,
 }
 
+/// One rendered image row: colour, depth, visible fruit tag, fruit tag ignoring occluders.
+struct Row {
+    color: Vec<u8>,
+    depth: Vec<u16>,
+    ids: Vec<u16>,
+    alone: Vec<u16>,
+}
+
 /// Renders `scene` from a camera at `cam_to_world` (optical frame).
 pub fn render(scene: &Scene, k: &IntrinsicsConfig, cam_to_world: &Isometry3<f64>) -> Frame {
     let (w, h) = (k.width as usize, k.height as usize);
@@ -352,7 +360,7 @@ pub fn render(scene: &Scene, k: &IntrinsicsConfig, cam_to_world: &Isometry3<f64>
         .iter()
         .filter(|ob| (ob.center - o).dot(&fwd) > -ob.radius)
         .collect();
-    let rows: Vec<(Vec<u8>, Vec<u16>, Vec<u16>, Vec<u16>)> = (0..h)
+    let rows: Vec<Row> = (0..h)
         .into_par_iter()
         .map(|v| {
             let mut rng = StdRng::seed_from_u64(scene.seed.wrapping_mul(0x9E37_79B9) ^ v as u64);
@@ -404,18 +412,23 @@ pub fn render(scene: &Scene, k: &IntrinsicsConfig, cam_to_world: &Isometry3<f64>
                 depth.push(depth_model(z, &mut rng));
                 ids.push(id);
             }
-            (color, depth, ids, alone)
+            Row {
+                color,
+                depth,
+                ids,
+                alone,
+            }
         })
         .collect();
     let mut color = Vec::with_capacity(w * h * 3);
     let mut depth_mm = Vec::with_capacity(w * h);
     let mut fruit_id = Vec::with_capacity(w * h);
     let mut alone = Vec::with_capacity(w * h);
-    for (c, d, i, a) in rows {
-        color.extend(c);
-        depth_mm.extend(d);
-        fruit_id.extend(i);
-        alone.extend(a);
+    for r in rows {
+        color.extend(r.color);
+        depth_mm.extend(r.depth);
+        fruit_id.extend(r.ids);
+        alone.extend(r.alone);
     }
     edge_dropouts(&mut depth_mm, w, h, scene.seed);
     let truth = truth(scene, cam_to_world, &fruit_id, &alone, w);
