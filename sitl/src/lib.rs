@@ -4,6 +4,7 @@
 //! bytes over real sockets.
 
 pub mod autopilot;
+pub mod dataset;
 pub mod flight;
 pub mod frames;
 pub mod multicopter;

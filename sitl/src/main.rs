@@ -25,6 +25,18 @@ enum Stack {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Write a YOLO-segmentation dataset of rendered orchard frames (80/10/10 split).
+    Dataset {
+        /// Number of images.
+        #[arg(long)]
+        n: usize,
+        /// Output folder (created).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Base seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Render one RGB-D frame of a seeded orchard scene: color.png, depth.png (16-bit mm),
     /// intrinsics.yaml and truth.json.
     Render {
@@ -92,6 +104,26 @@ async fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match Cli::parse().command {
+        Command::Dataset { n, out, seed } => {
+            if n == 0 || n > 1_000_000 {
+                anyhow::bail!("--n must be in 1..=1000000 (got {n})");
+            }
+            let k = avoharvest::config::Config::builtin()?.camera.intrinsics;
+            let t0 = std::time::Instant::now();
+            avoharvest_sitl::dataset::write(&out, n, seed, &k, |done, total| {
+                let rate = done as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+                let eta = (total - done) as f64 / rate;
+                eprint!("\r[{done:>6}/{total}] {rate:5.1} img/s, {eta:5.0} s left");
+            })?;
+            eprintln!();
+            let (val, test) = (n / 10 + usize::from(n % 10 > 8), n / 10);
+            println!(
+                "{}: {n} images ({} train, {val} val, {test} test); data.yaml for Ultralytics",
+                out.display(),
+                n - val - test
+            );
+            Ok(())
+        }
         Command::Render {
             seed,
             out,

@@ -1,0 +1,331 @@
+//! A YOLO-segmentation dataset from rendered frames: images, one polygon label per visible
+//! fruit traced from the exact instance mask, a train/val/test split, and the depth and
+//! ground truth of every frame for evaluating the whole perception pipeline later.
+//!
+//! Layout (Ultralytics): `images/{train,val,test}/NNNNN.png`, `labels/.../NNNNN.txt` with
+//! `0 x1 y1 x2 y2 ...` (normalised), `depth/.../NNNNN.png`, `truth/.../NNNNN.json`, `data.yaml`.
+
+use anyhow::{Context, Result};
+use avoharvest::config::IntrinsicsConfig;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use std::fmt::Write as _;
+use std::path::Path;
+
+use crate::orchard::{camera_pose, render, Frame, Scene};
+
+/// Fruits with fewer visible pixels get no label (too small to segment).
+pub const MIN_LABEL_PX: usize = 40;
+
+/// Outer boundary (pixel centres, clockwise in image coordinates) of the largest
+/// 8-connected region where `mask` is true; empty when there is none.
+pub fn largest_contour(mask: &[bool], w: usize, h: usize) -> Vec<(usize, usize)> {
+    let mut label = vec![0u32; w * h];
+    let mut best = (0usize, 0usize); // (size, start index)
+    let mut next = 1;
+    let mut stack = Vec::new();
+    for start in 0..w * h {
+        if !mask[start] || label[start] != 0 {
+            continue;
+        }
+        let mut size = 0;
+        label[start] = next;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            size += 1;
+            let (x, y) = ((i % w) as i64, (i / w) as i64);
+            for (dx, dy) in NEIGHBOURS {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                    continue;
+                }
+                let j = ny as usize * w + nx as usize;
+                if mask[j] && label[j] == 0 {
+                    label[j] = next;
+                    stack.push(j);
+                }
+            }
+        }
+        if size > best.0 {
+            best = (size, start);
+        }
+        next += 1;
+    }
+    if best.0 == 0 {
+        return Vec::new();
+    }
+    let id = label[best.1];
+    let inside = |x: i64, y: i64| {
+        x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && label[y as usize * w + x as usize] == id
+    };
+    // Moore-neighbour tracing from the first pixel in raster order (its west side is outside).
+    let start = ((best.1 % w) as i64, (best.1 / w) as i64);
+    let mut contour = vec![(start.0 as usize, start.1 as usize)];
+    let mut cur = start;
+    let mut dir = 6usize; // we entered from the west: search starts pointing west
+    for _ in 0..4 * w * h {
+        let mut found = None;
+        for k in 0..8 {
+            let d = (dir + k) % 8;
+            let (dx, dy) = NEIGHBOURS[d];
+            if inside(cur.0 + dx, cur.1 + dy) {
+                found = Some(d);
+                break;
+            }
+        }
+        let Some(d) = found else { break }; // a single pixel
+        cur = (cur.0 + NEIGHBOURS[d].0, cur.1 + NEIGHBOURS[d].1);
+        if cur == start {
+            break;
+        }
+        contour.push((cur.0 as usize, cur.1 as usize));
+        // Next search starts just clockwise of the way back to the previous pixel.
+        dir = (d + 5) % 8;
+    }
+    contour
+}
+
+/// Clockwise from north-west: N, NE, E, SE, S, SW, W, NW.
+const NEIGHBOURS: [(i64, i64); 8] = [
+    (0, -1),
+    (1, -1),
+    (1, 0),
+    (1, 1),
+    (0, 1),
+    (-1, 1),
+    (-1, 0),
+    (-1, -1),
+];
+
+/// Douglas-Peucker simplification of a closed polygon to within `eps` pixels.
+pub fn simplify(poly: &[(usize, usize)], eps: f64) -> Vec<(usize, usize)> {
+    if poly.len() <= 4 {
+        return poly.to_vec();
+    }
+    // Split the ring at the point farthest from the first one and simplify both chains.
+    let d2 = |a: (usize, usize), b: (usize, usize)| {
+        (a.0 as f64 - b.0 as f64).powi(2) + (a.1 as f64 - b.1 as f64).powi(2)
+    };
+    let far = (1..poly.len())
+        .max_by(|&i, &j| d2(poly[0], poly[i]).total_cmp(&d2(poly[0], poly[j])))
+        .unwrap_or(1);
+    let mut out = Vec::new();
+    dp(&poly[..=far], eps, &mut out);
+    out.pop();
+    let mut second: Vec<(usize, usize)> = poly[far..].to_vec();
+    second.push(poly[0]);
+    dp(&second, eps, &mut out);
+    out.pop();
+    out
+}
+
+fn dp(chain: &[(usize, usize)], eps: f64, out: &mut Vec<(usize, usize)>) {
+    let (a, b) = (chain[0], chain[chain.len() - 1]);
+    let (ax, ay, bx, by) = (a.0 as f64, a.1 as f64, b.0 as f64, b.1 as f64);
+    let len = ((bx - ax).powi(2) + (by - ay).powi(2)).sqrt();
+    let dist = |p: (usize, usize)| {
+        let (px, py) = (p.0 as f64, p.1 as f64);
+        if len < 1e-9 {
+            ((px - ax).powi(2) + (py - ay).powi(2)).sqrt()
+        } else {
+            ((bx - ax) * (ay - py) - (ax - px) * (by - ay)).abs() / len
+        }
+    };
+    let (i, dmax) = chain
+        .iter()
+        .enumerate()
+        .skip(1)
+        .take(chain.len().saturating_sub(2))
+        .map(|(i, &p)| (i, dist(p)))
+        .fold((0, 0.0), |acc, x| if x.1 > acc.1 { x } else { acc });
+    if dmax > eps && i > 0 {
+        dp(&chain[..=i], eps, out);
+        out.pop();
+        dp(&chain[i..], eps, out);
+    } else {
+        out.push(a);
+        out.push(b);
+    }
+}
+
+/// The YOLO-seg label lines of a frame.
+pub fn labels(frame: &Frame) -> String {
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    let mut out = String::new();
+    for t in frame.truth.iter().filter(|t| t.visible_px >= MIN_LABEL_PX) {
+        let tag = t.id as u16 + 1;
+        let mask: Vec<bool> = frame.fruit_id.iter().map(|&i| i == tag).collect();
+        let poly = simplify(&largest_contour(&mask, w, h), 1.0);
+        if poly.len() < 3 {
+            continue;
+        }
+        out.push('0');
+        for (x, y) in poly {
+            // Pixel centres, normalised.
+            let _ = write!(
+                out,
+                " {:.5} {:.5}",
+                (x as f64 + 0.5) / w as f64,
+                (y as f64 + 0.5) / h as f64
+            );
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// Writes `n` frames under `out`, 80/10/10 train/val/test, calling `progress(done, n)`.
+pub fn write(
+    out: &Path,
+    n: usize,
+    seed: u64,
+    k: &IntrinsicsConfig,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<()> {
+    for split in ["train", "val", "test"] {
+        for kind in ["images", "labels", "depth", "truth"] {
+            std::fs::create_dir_all(out.join(kind).join(split))
+                .with_context(|| format!("creating {}", out.display()))?;
+        }
+    }
+    let yaml = "# AvoHarvest synthetic orchard (avoharvest-sitl dataset)\npath: .\ntrain: images/train\nval: images/val\ntest: images/test\nnames:\n  0: avocado\n";
+    std::fs::write(out.join("data.yaml"), yaml)?;
+    for i in 0..n {
+        let s = seed.wrapping_mul(1_000_003).wrapping_add(i as u64);
+        let mut rng = StdRng::seed_from_u64(s ^ 0xDA7A);
+        let scene = Scene::generate(s, rng.random_range(3..10));
+        // Small camera jitter: the vehicle sways.
+        let pose = camera_pose(
+            [
+                rng.random_range(-0.05..0.05),
+                rng.random_range(-0.05..0.05),
+                rng.random_range(-0.05..0.05),
+            ],
+            [
+                rng.random_range(-0.1..0.1),
+                rng.random_range(-0.1..0.1),
+                rng.random_range(-0.1..0.1),
+            ],
+        );
+        let frame = render(&scene, k, &pose);
+        let split = match i % 10 {
+            8 => "val",
+            9 => "test",
+            _ => "train",
+        };
+        let name = format!("{i:05}");
+        let img = image::RgbImage::from_raw(frame.width, frame.height, frame.color.clone())
+            .context("colour buffer size")?;
+        img.save(out.join("images").join(split).join(format!("{name}.png")))?;
+        let depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
+            frame.width,
+            frame.height,
+            frame.depth_mm.clone(),
+        )
+        .context("depth buffer size")?;
+        depth.save(out.join("depth").join(split).join(format!("{name}.png")))?;
+        std::fs::write(
+            out.join("labels").join(split).join(format!("{name}.txt")),
+            labels(&frame),
+        )?;
+        std::fs::write(
+            out.join("truth").join(split).join(format!("{name}.json")),
+            serde_json::to_string(&serde_json::json!({ "fruits": frame.truth }))?,
+        )?;
+        progress(i + 1, n);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn contour_of_a_square_is_its_border() {
+        let (w, h) = (8, 8);
+        let mut m = vec![false; w * h];
+        for y in 2..6 {
+            for x in 1..5 {
+                m[y * w + x] = true;
+            }
+        }
+        // A smaller separate blob is ignored.
+        m[7 * w + 7] = true;
+        let c = largest_contour(&m, w, h);
+        assert_eq!(c.len(), 12, "{c:?}");
+        assert!(c.iter().all(|&(x, y)| x == 1 || x == 4 || y == 2 || y == 5));
+        let s = simplify(&c, 0.5);
+        let mut corners = s.clone();
+        corners.sort();
+        assert_eq!(corners, vec![(1, 2), (1, 5), (4, 2), (4, 5)], "{s:?}");
+    }
+
+    #[test]
+    fn labels_are_normalised_polygons_one_per_visible_fruit() {
+        let k = IntrinsicsConfig {
+            width: 320,
+            height: 240,
+            fx: 307.5,
+            fy: 307.5,
+            cx: 160.0,
+            cy: 120.0,
+        };
+        let frame = render(&Scene::generate(4, 6), &k, &nalgebra::Isometry3::identity());
+        let text = labels(&frame);
+        let lines: Vec<&str> = text.lines().collect();
+        let expect = frame
+            .truth
+            .iter()
+            .filter(|t| t.visible_px >= MIN_LABEL_PX)
+            .count();
+        assert!(expect > 0);
+        assert_eq!(lines.len(), expect);
+        let (w, h) = (k.width as usize, k.height as usize);
+        let labelled = frame.truth.iter().filter(|t| t.visible_px >= MIN_LABEL_PX);
+        for (l, t) in lines.iter().zip(labelled) {
+            let v: Vec<f64> = l.split(' ').skip(1).map(|t| t.parse().unwrap()).collect();
+            assert!(v.len() >= 6 && v.len() % 2 == 0);
+            assert!(v.iter().all(|x| (0.0..=1.0).contains(x)));
+            // The polygon, filled (pixel centres inside, even-odd), matches the exact mask.
+            let poly: Vec<(f64, f64)> = v
+                .chunks(2)
+                .map(|p| (p[0] * w as f64, p[1] * h as f64))
+                .collect();
+            let (mut inter, mut union) = (0, 0);
+            for y in 0..h {
+                for x in 0..w {
+                    let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);
+                    let mut inside = false;
+                    for i in 0..poly.len() {
+                        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+                        if (a.1 > py) != (b.1 > py)
+                            && px < a.0 + (py - a.1) / (b.1 - a.1) * (b.0 - a.0)
+                        {
+                            inside = !inside;
+                        }
+                    }
+                    let truth = frame.fruit_id[y * w + x] == t.id as u16 + 1;
+                    inter += (inside && truth) as usize;
+                    union += (inside || truth) as usize;
+                }
+            }
+            let iou = inter as f64 / union as f64;
+            // Boundary pixels are half in, half out: small masks lose more.
+            assert!(
+                iou > 0.6,
+                "fruit {} ({} px): polygon IoU {iou:.2}",
+                t.id,
+                t.visible_px
+            );
+            if t.visible_px > 2000 {
+                assert!(
+                    iou > 0.9,
+                    "fruit {} ({} px): polygon IoU {iou:.2}",
+                    t.id,
+                    t.visible_px
+                );
+            }
+        }
+    }
+}
