@@ -285,7 +285,7 @@ mod tests {
         let labelled = frame.truth.iter().filter(|t| t.visible_px >= MIN_LABEL_PX);
         for (l, t) in lines.iter().zip(labelled) {
             let v: Vec<f64> = l.split(' ').skip(1).map(|t| t.parse().unwrap()).collect();
-            assert!(v.len() >= 6 && v.len() % 2 == 0);
+            assert!(v.len() >= 6 && v.len().is_multiple_of(2));
             assert!(v.iter().all(|x| (0.0..=1.0).contains(x)));
             // The polygon, filled (pixel centres inside, even-odd), matches the exact mask.
             let poly: Vec<(f64, f64)> = v
