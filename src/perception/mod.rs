@@ -1,5 +1,9 @@
 //! Perception: from a colour image, its aligned depth and the detector's instance masks to
-//! fruit poses. So far the pose stage (the paper's point-cloud pipeline, with a
-//! visible-surface correction); the detector and camera sources come next.
+//! fruit poses. Here so far: the detector's pre- and post-processing (Ultralytics letterbox,
+//! YOLOv8-seg output decoding with NMS and prototype masks) and the pose stage (the paper's
+//! point-cloud pipeline, with a visible-surface correction). The ONNX runtime (tract) and
+//! the camera sources come next.
 
+pub mod decode;
+pub mod letterbox;
 pub mod pose;

@@ -1,0 +1,142 @@
+//! Detector input preprocessing exactly as Ultralytics' `LetterBox` (centred, scale-up
+//! allowed, pad value 114) followed by RGB, /255, CHW float: the geometry, the bilinear resize
+//! (OpenCV INTER_LINEAR sampling: pixel centres, edge clamp) and the inverse mapping of
+//! coordinates back to the original image. Pure.
+
+/// Pad value Ultralytics fills the letterbox border with.
+pub const PAD_VALUE: u8 = 114;
+
+/// How an image maps into the square (or rectangular) network input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Letterbox {
+    /// Source image size (px).
+    pub src: (u32, u32),
+    /// Network input size (px).
+    pub dst: (u32, u32),
+    /// Resize factor (input px per source px).
+    pub gain: f64,
+    /// Left and top padding (px).
+    pub pad: (u32, u32),
+    /// Size of the resized image inside the input (px).
+    pub inner: (u32, u32),
+}
+
+impl Letterbox {
+    /// Geometry for `src` (w, h) into `dst` (w, h), as `LetterBox(new_shape, auto=False,
+    /// scaleup=True, center=True)`.
+    pub fn new(src: (u32, u32), dst: (u32, u32)) -> Self {
+        let (sw, sh) = (f64::from(src.0), f64::from(src.1));
+        let gain = (f64::from(dst.0) / sw).min(f64::from(dst.1) / sh);
+        // Python's round() (ties to even), as Ultralytics computes these.
+        let inner = (
+            (sw * gain).round_ties_even() as u32,
+            (sh * gain).round_ties_even() as u32,
+        );
+        let dw = f64::from(dst.0 - inner.0) / 2.0;
+        let dh = f64::from(dst.1 - inner.1) / 2.0;
+        // Ultralytics: top = round(dh - 0.1), left = round(dw - 0.1).
+        let pad = (
+            (dw - 0.1).round_ties_even().max(0.0) as u32,
+            (dh - 0.1).round_ties_even().max(0.0) as u32,
+        );
+        Self {
+            src,
+            dst,
+            gain,
+            pad,
+            inner,
+        }
+    }
+
+    /// Source-image coordinates of a point given in network-input coordinates.
+    pub fn to_source(&self, x: f64, y: f64) -> (f64, f64) {
+        (
+            (x - f64::from(self.pad.0)) / self.gain,
+            (y - f64::from(self.pad.1)) / self.gain,
+        )
+    }
+
+    /// Network-input coordinates of a source-image point.
+    pub fn to_input(&self, x: f64, y: f64) -> (f64, f64) {
+        (
+            x * self.gain + f64::from(self.pad.0),
+            y * self.gain + f64::from(self.pad.1),
+        )
+    }
+
+    /// The RGB8 image as the network's input tensor: 3 x H x W floats in [0, 1], row-major
+    /// per channel.
+    pub fn tensor(&self, rgb: &[u8]) -> Vec<f32> {
+        let (sw, sh) = (self.src.0 as usize, self.src.1 as usize);
+        let (dw, dh) = (self.dst.0 as usize, self.dst.1 as usize);
+        let (iw, ih) = (self.inner.0 as usize, self.inner.1 as usize);
+        let (px, py) = (self.pad.0 as usize, self.pad.1 as usize);
+        let plane = dw * dh;
+        let mut out = vec![f32::from(PAD_VALUE) / 255.0; 3 * plane];
+        // OpenCV's mapping: src = (dst + 0.5) * (src_size / dst_size) - 0.5, clamped.
+        let (fx, fy) = (sw as f64 / iw as f64, sh as f64 / ih as f64);
+        let taps = |d: usize, f: f64, n: usize| {
+            let s = ((d as f64 + 0.5) * f - 0.5).max(0.0);
+            let i0 = (s.floor() as usize).min(n - 1);
+            let i1 = (i0 + 1).min(n - 1);
+            (i0, i1, (s - i0 as f64).clamp(0.0, 1.0))
+        };
+        let xs: Vec<(usize, usize, f64)> = (0..iw).map(|x| taps(x, fx, sw)).collect();
+        for y in 0..ih {
+            let (y0, y1, wy) = taps(y, fy, sh);
+            for (x, &(x0, x1, wx)) in xs.iter().enumerate() {
+                for c in 0..3 {
+                    let p = |xx: usize, yy: usize| f64::from(rgb[(yy * sw + xx) * 3 + c]);
+                    let top = p(x0, y0) * (1.0 - wx) + p(x1, y0) * wx;
+                    let bot = p(x0, y1) * (1.0 - wx) + p(x1, y1) * wx;
+                    // cv2 rounds to uint8 before Ultralytics divides by 255.
+                    let v = (top * (1.0 - wy) + bot * wy).round();
+                    out[c * plane + (y + py) * dw + (x + px)] = (v / 255.0) as f32;
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn d435_frame_into_640_and_320_squares() {
+        let l = Letterbox::new((640, 480), (640, 640));
+        assert_eq!((l.gain, l.inner, l.pad), (1.0, (640, 480), (0, 80)));
+        let l = Letterbox::new((640, 480), (320, 320));
+        assert_eq!((l.gain, l.inner, l.pad), (0.5, (320, 240), (0, 40)));
+        let (x, y) = l.to_source(160.0, 160.0);
+        assert_eq!((x, y), (320.0, 240.0));
+        assert_eq!(l.to_input(x, y), (160.0, 160.0));
+        // Odd padding: Ultralytics puts the extra pixel at the bottom/right.
+        let l = Letterbox::new((100, 51), (100, 100));
+        assert_eq!((l.inner, l.pad), ((100, 51), (0, 24)));
+    }
+
+    #[test]
+    fn tensor_is_chw_rgb_over_255_with_grey_padding() {
+        // 2x2 image: red, green / blue, white; into a 4x4 input (gain 2, no padding).
+        let rgb = [255, 0, 0, 0, 255, 0, 0, 0, 255, 255, 255, 255];
+        let l = Letterbox::new((2, 2), (4, 4));
+        let t = l.tensor(&rgb);
+        assert_eq!(t.len(), 3 * 16);
+        // Top-left input pixel maps onto the red source pixel exactly.
+        assert_eq!((t[0], t[16], t[32]), (1.0, 0.0, 0.0));
+        // Input (1, 0) lies a quarter of the way from red to green: R = 0.75, G = 0.25.
+        assert!(
+            (t[1] - 191.0 / 255.0).abs() < 1e-6 && (t[17] - 64.0 / 255.0).abs() < 1e-6,
+            "{} {}",
+            t[1],
+            t[17]
+        );
+        // A wide image gets grey rows.
+        let l = Letterbox::new((4, 2), (4, 4));
+        let t = l.tensor(&[0u8; 4 * 2 * 3]);
+        assert_eq!(t[0], 114.0 / 255.0);
+        assert_eq!(t[4], 0.0);
+    }
+}
