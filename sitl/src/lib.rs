@@ -4,6 +4,7 @@
 //! bytes over real sockets.
 
 pub mod autopilot;
+pub mod camera;
 pub mod dataset;
 pub mod flight;
 pub mod frames;

@@ -25,6 +25,21 @@ enum Stack {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve the simulated RGB-D camera over TCP in the companion's frame protocol.
+    Camera {
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1:5600")]
+        listen: String,
+        /// Scene seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Frames per second to each client.
+        #[arg(long, default_value_t = 5.0)]
+        rate_hz: f64,
+        /// Avocados in the scene.
+        #[arg(long, default_value_t = 6)]
+        fruits: usize,
+    },
     /// Write a YOLO-segmentation dataset of rendered orchard frames (80/10/10 split).
     Dataset {
         /// Number of images.
@@ -104,6 +119,36 @@ async fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match Cli::parse().command {
+        Command::Camera {
+            listen,
+            seed,
+            rate_hz,
+            fruits,
+        } => {
+            if !(rate_hz > 0.0 && rate_hz <= 60.0) {
+                anyhow::bail!("--rate-hz must be in (0, 60] (got {rate_hz})");
+            }
+            if !(1..=50).contains(&fruits) {
+                anyhow::bail!("--fruits must be in 1..=50 (got {fruits})");
+            }
+            let k = avoharvest::config::Config::builtin()?.camera.intrinsics;
+            let listener = std::net::TcpListener::bind(&listen)
+                .with_context(|| format!("listening on {listen}"))?;
+            eprintln!(
+                "SITL camera on tcp {listen}: {}x{} at {rate_hz} Hz, scene seed {seed}",
+                k.width, k.height
+            );
+            let scene = avoharvest_sitl::orchard::Scene::generate(seed, fruits);
+            avoharvest_sitl::camera::serve(
+                listener,
+                scene,
+                k,
+                nalgebra::Isometry3::identity(),
+                rate_hz,
+                None,
+            )?;
+            Ok(())
+        }
         Command::Dataset { n, out, seed } => {
             if n == 0 || n > 1_000_000 {
                 anyhow::bail!("--n must be in 1..=1000000 (got {n})");

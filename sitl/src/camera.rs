@@ -1,0 +1,69 @@
+//! The SITL RGB-D camera: renders the orchard from the camera pose and streams the frames
+//! to every client in the companion's frame protocol (`avoharvest::perception::source`).
+
+use avoharvest::config::IntrinsicsConfig;
+use avoharvest::perception::source::{write_frame, RgbdFrame};
+use nalgebra::Isometry3;
+use std::net::{TcpListener, TcpStream};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use crate::orchard::{render, Scene};
+
+/// The rendered frame in the protocol's type, stamped now.
+pub fn capture(scene: &Scene, k: &IntrinsicsConfig, pose: &Isometry3<f64>, seq: u32) -> RgbdFrame {
+    let stamp = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64);
+    let f = render(scene, k, pose);
+    RgbdFrame {
+        intrinsics: *k,
+        depth_scale_m: 0.001,
+        color: f.color,
+        depth: f.depth_mm,
+        capture_unix_us: stamp,
+        seq,
+    }
+}
+
+fn stream(
+    mut client: TcpStream,
+    scene: &Scene,
+    k: &IntrinsicsConfig,
+    pose: &Isometry3<f64>,
+    rate_hz: f64,
+    max_frames: Option<u32>,
+) {
+    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    let mut seq = 0u32;
+    loop {
+        if max_frames.is_some_and(|m| seq >= m) {
+            return;
+        }
+        let t0 = Instant::now();
+        if write_frame(&mut client, &capture(scene, k, pose, seq)).is_err() {
+            return; // the client left
+        }
+        seq = seq.wrapping_add(1);
+        if let Some(rest) = period.checked_sub(t0.elapsed()) {
+            std::thread::sleep(rest);
+        }
+    }
+}
+
+/// Serves every client that connects, each on its own thread, `rate_hz` frames per second
+/// (at most `max_frames` each when given). Returns only if accepting fails.
+pub fn serve(
+    listener: TcpListener,
+    scene: Scene,
+    k: IntrinsicsConfig,
+    pose: Isometry3<f64>,
+    rate_hz: f64,
+    max_frames: Option<u32>,
+) -> std::io::Result<()> {
+    loop {
+        let (client, from) = listener.accept()?;
+        tracing::info!("camera client {from}");
+        let (scene, pose) = (scene.clone(), pose);
+        std::thread::spawn(move || stream(client, &scene, &k, &pose, rate_hz, max_frames));
+    }
+}

@@ -1,0 +1,436 @@
+//! Camera frames: one in-memory type, one wire protocol, and the sources that produce them
+//! (a live stream speaking the protocol, as the SITL camera serves it, and a recorded-frames
+//! directory replay).
+//!
+//! # Frame protocol (version 1)
+//! A stream of frames, each a 48-byte little-endian header followed by the images:
+//!
+//! | bytes | field |
+//! | --- | --- |
+//! | 0..4 | magic `AVOF` |
+//! | 4..6 | version, u16 = 1 |
+//! | 6..8 | header length, u16 = 48 |
+//! | 8..12, 12..16 | width, height (px), u32 |
+//! | 16..32 | fx, fy, cx, cy (px), f32 |
+//! | 32..36 | depth scale (metres per depth unit), f32 |
+//! | 36..44 | capture time, Unix microseconds, u64 |
+//! | 44..48 | sequence number, u32 |
+//!
+//! then `width * height * 3` bytes of RGB8 and `width * height` u16 depth values (Z16,
+//! little-endian, aligned to colour; 0 = no data).
+//!
+//! # Recorded frames
+//! A directory holding `color.png` (RGB8), `depth.png` (16-bit grey) and `intrinsics.yaml`
+//! (`width, height, fx, fy, cx, cy, depth_scale_m`), or a directory of such directories,
+//! replayed in name order (what `avoharvest-sitl render` writes).
+
+use serde::Deserialize;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use crate::config::IntrinsicsConfig;
+
+const MAGIC: &[u8; 4] = b"AVOF";
+const VERSION: u16 = 1;
+/// Header size of protocol version 1.
+pub const HEADER_LEN: usize = 48;
+/// Largest frame side accepted from the wire (guards allocations).
+const MAX_SIDE: u32 = 8192;
+
+/// A colour image with depth aligned to it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbdFrame {
+    /// Colour intrinsics (depth is aligned to colour).
+    pub intrinsics: IntrinsicsConfig,
+    /// Metres per depth unit (0.001 for millimetres).
+    pub depth_scale_m: f64,
+    /// RGB8, row-major.
+    pub color: Vec<u8>,
+    /// Depth, row-major; 0 = no data.
+    pub depth: Vec<u16>,
+    /// Capture time, Unix microseconds (0 when unknown, e.g. a still).
+    pub capture_unix_us: u64,
+    /// Sequence number from the source.
+    pub seq: u32,
+}
+
+/// A frame could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// Transport or file error.
+    #[error("{what}: {source}")]
+    Io {
+        /// What was being read.
+        what: String,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The bytes or files are not a frame.
+    #[error("{what}: {why}")]
+    Format {
+        /// What was being read.
+        what: String,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+fn fmt_err(what: &str, why: impl Into<String>) -> SourceError {
+    SourceError::Format {
+        what: what.to_string(),
+        why: why.into(),
+    }
+}
+
+/// Something that yields camera frames.
+pub trait FrameSource {
+    /// The next frame, or `None` at the end (replay exhausted, stream closed).
+    fn next_frame(&mut self) -> Result<Option<RgbdFrame>, SourceError>;
+}
+
+/// Serialises a frame in protocol version 1.
+pub fn encode(f: &RgbdFrame) -> Vec<u8> {
+    let k = &f.intrinsics;
+    let mut out = Vec::with_capacity(HEADER_LEN + f.color.len() + 2 * f.depth.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&VERSION.to_le_bytes());
+    out.extend_from_slice(&(HEADER_LEN as u16).to_le_bytes());
+    out.extend_from_slice(&k.width.to_le_bytes());
+    out.extend_from_slice(&k.height.to_le_bytes());
+    for v in [k.fx, k.fy, k.cx, k.cy, f.depth_scale_m] {
+        out.extend_from_slice(&(v as f32).to_le_bytes());
+    }
+    out.extend_from_slice(&f.capture_unix_us.to_le_bytes());
+    out.extend_from_slice(&f.seq.to_le_bytes());
+    out.extend_from_slice(&f.color);
+    for d in &f.depth {
+        out.extend_from_slice(&d.to_le_bytes());
+    }
+    out
+}
+
+/// Writes one frame to a stream.
+pub fn write_frame(w: &mut impl Write, f: &RgbdFrame) -> std::io::Result<()> {
+    w.write_all(&encode(f))
+}
+
+/// Reads one frame; `Ok(None)` on a clean end of stream before a header.
+pub fn read_frame(r: &mut impl Read, what: &str) -> Result<Option<RgbdFrame>, SourceError> {
+    let io = |source| SourceError::Io {
+        what: what.to_string(),
+        source,
+    };
+    let mut h = [0u8; HEADER_LEN];
+    let mut got = 0;
+    while got < HEADER_LEN {
+        match r.read(&mut h[got..]) {
+            Ok(0) if got == 0 => return Ok(None),
+            Ok(0) => return Err(fmt_err(what, "stream ended inside a frame header")),
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(io(e)),
+        }
+    }
+    if &h[0..4] != MAGIC {
+        return Err(fmt_err(what, "not an AVOF frame (bad magic)"));
+    }
+    let u16_at = |i: usize| u16::from_le_bytes([h[i], h[i + 1]]);
+    let u32_at = |i: usize| u32::from_le_bytes([h[i], h[i + 1], h[i + 2], h[i + 3]]);
+    let f32_at = |i: usize| f64::from(f32::from_le_bytes([h[i], h[i + 1], h[i + 2], h[i + 3]]));
+    if u16_at(4) != VERSION || usize::from(u16_at(6)) != HEADER_LEN {
+        return Err(fmt_err(
+            what,
+            format!(
+                "protocol version {} / header {} not supported (want 1 / 48)",
+                u16_at(4),
+                u16_at(6)
+            ),
+        ));
+    }
+    let (w, hgt) = (u32_at(8), u32_at(12));
+    if w == 0 || hgt == 0 || w > MAX_SIDE || hgt > MAX_SIDE {
+        return Err(fmt_err(what, format!("frame size {w}x{hgt} out of range")));
+    }
+    let intrinsics = IntrinsicsConfig {
+        width: w,
+        height: hgt,
+        fx: f32_at(16),
+        fy: f32_at(20),
+        cx: f32_at(24),
+        cy: f32_at(28),
+    };
+    let depth_scale_m = f32_at(32);
+    if !(intrinsics.fx > 0.0 && intrinsics.fy > 0.0 && depth_scale_m > 0.0) {
+        return Err(fmt_err(
+            what,
+            "focal lengths and depth scale must be positive",
+        ));
+    }
+    let capture_unix_us =
+        u64::from_le_bytes(h[36..44].try_into().map_err(|_| fmt_err(what, "header"))?);
+    let seq = u32_at(44);
+    let n = (w * hgt) as usize;
+    let mut color = vec![0u8; n * 3];
+    r.read_exact(&mut color).map_err(io)?;
+    let mut raw = vec![0u8; n * 2];
+    r.read_exact(&mut raw).map_err(io)?;
+    let depth = raw
+        .chunks_exact(2)
+        .map(|c| u16::from_le_bytes([c[0], c[1]]))
+        .collect();
+    Ok(Some(RgbdFrame {
+        intrinsics,
+        depth_scale_m,
+        color,
+        depth,
+        capture_unix_us,
+        seq,
+    }))
+}
+
+/// Frames from any byte stream speaking the protocol (a TCP connection to the SITL camera).
+pub struct StreamSource<R: Read> {
+    reader: R,
+    name: String,
+}
+
+impl<R: Read> StreamSource<R> {
+    /// Reads frames from `reader`; `name` appears in errors.
+    pub fn new(reader: R, name: &str) -> Self {
+        Self {
+            reader,
+            name: name.to_string(),
+        }
+    }
+}
+
+impl<R: Read> FrameSource for StreamSource<R> {
+    fn next_frame(&mut self) -> Result<Option<RgbdFrame>, SourceError> {
+        read_frame(&mut self.reader, &self.name)
+    }
+}
+
+#[derive(Deserialize)]
+struct IntrinsicsFile {
+    width: u32,
+    height: u32,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    depth_scale_m: f64,
+}
+
+/// Reads one recorded frame directory.
+pub fn load_frame_dir(dir: &Path) -> Result<RgbdFrame, SourceError> {
+    let what = dir.display().to_string();
+    let k_path = dir.join("intrinsics.yaml");
+    let text = std::fs::read_to_string(&k_path).map_err(|source| SourceError::Io {
+        what: k_path.display().to_string(),
+        source,
+    })?;
+    let k: IntrinsicsFile = serde_yaml::from_str(&text)
+        .map_err(|e| fmt_err(&k_path.display().to_string(), e.to_string()))?;
+    load_images(&dir.join("color.png"), &dir.join("depth.png"), &k, &what)
+}
+
+/// Reads a colour PNG, a 16-bit depth PNG and intrinsics into a frame, checking that sizes match.
+fn load_images(
+    color: &Path,
+    depth: &Path,
+    k: &IntrinsicsFile,
+    what: &str,
+) -> Result<RgbdFrame, SourceError> {
+    let img =
+        |p: &Path| image::open(p).map_err(|e| fmt_err(&p.display().to_string(), e.to_string()));
+    let c = img(color)?;
+    let d = img(depth)?;
+    let c = match c {
+        image::DynamicImage::ImageRgb8(c) => c,
+        other => other.to_rgb8(),
+    };
+    let d = match d {
+        image::DynamicImage::ImageLuma16(d) => d,
+        _ => {
+            return Err(fmt_err(
+                &depth.display().to_string(),
+                "depth must be a 16-bit greyscale PNG (Z16)",
+            ))
+        }
+    };
+    if c.dimensions() != (k.width, k.height) || d.dimensions() != (k.width, k.height) {
+        return Err(fmt_err(
+            what,
+            format!(
+                "colour {:?} and depth {:?} must both be {}x{} as intrinsics.yaml says",
+                c.dimensions(),
+                d.dimensions(),
+                k.width,
+                k.height
+            ),
+        ));
+    }
+    if !(k.fx > 0.0 && k.fy > 0.0 && k.depth_scale_m > 0.0) {
+        return Err(fmt_err(
+            what,
+            "intrinsics.yaml: fx, fy and depth_scale_m must be > 0",
+        ));
+    }
+    Ok(RgbdFrame {
+        intrinsics: IntrinsicsConfig {
+            width: k.width,
+            height: k.height,
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+        },
+        depth_scale_m: k.depth_scale_m,
+        color: c.into_raw(),
+        depth: d.into_raw(),
+        capture_unix_us: 0,
+        seq: 0,
+    })
+}
+
+/// Replays recorded frame directories in name order.
+pub struct ReplayDir {
+    dirs: Vec<PathBuf>,
+    next: usize,
+}
+
+impl ReplayDir {
+    /// `root` is one frame directory or a directory of them.
+    pub fn open(root: &Path) -> Result<Self, SourceError> {
+        if root.join("color.png").is_file() {
+            return Ok(Self {
+                dirs: vec![root.to_path_buf()],
+                next: 0,
+            });
+        }
+        let entries = std::fs::read_dir(root).map_err(|source| SourceError::Io {
+            what: root.display().to_string(),
+            source,
+        })?;
+        let mut dirs: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("color.png").is_file())
+            .collect();
+        dirs.sort();
+        if dirs.is_empty() {
+            return Err(fmt_err(
+                &root.display().to_string(),
+                "holds no frame (color.png, depth.png, intrinsics.yaml)",
+            ));
+        }
+        Ok(Self { dirs, next: 0 })
+    }
+}
+
+impl FrameSource for ReplayDir {
+    fn next_frame(&mut self) -> Result<Option<RgbdFrame>, SourceError> {
+        let Some(dir) = self.dirs.get(self.next) else {
+            return Ok(None);
+        };
+        let mut f = load_frame_dir(dir)?;
+        f.seq = self.next as u32;
+        self.next += 1;
+        Ok(Some(f))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame() -> RgbdFrame {
+        RgbdFrame {
+            intrinsics: IntrinsicsConfig {
+                width: 3,
+                height: 2,
+                fx: 615.0,
+                fy: 615.5,
+                cx: 1.5,
+                cy: 1.0,
+            },
+            depth_scale_m: 0.001,
+            color: (0..18).collect(),
+            depth: vec![0, 1, 300, 65535, 2, 3],
+            capture_unix_us: 1_797_000_000_123_456,
+            seq: 7,
+        }
+    }
+
+    #[test]
+    fn protocol_round_trips_and_ends_cleanly() {
+        let f = frame();
+        let mut bytes = encode(&f);
+        bytes.extend(encode(&f));
+        assert_eq!(bytes.len(), 2 * (HEADER_LEN + 18 + 12));
+        let mut s = StreamSource::new(&bytes[..], "test");
+        let back = s.next_frame().unwrap().unwrap();
+        assert_eq!(back.color, f.color);
+        assert_eq!(back.depth, f.depth);
+        assert_eq!((back.capture_unix_us, back.seq), (f.capture_unix_us, 7));
+        assert!(
+            (back.intrinsics.fy - 615.5).abs() < 1e-4 && (back.depth_scale_m - 0.001).abs() < 1e-9
+        );
+        assert!(s.next_frame().unwrap().is_some());
+        assert!(s.next_frame().unwrap().is_none());
+    }
+
+    #[test]
+    fn garbage_and_truncation_are_errors() {
+        let f = encode(&frame());
+        let e = read_frame(
+            &mut &b"NOPE and some more bytes to fill a header.........."[..],
+            "x",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("bad magic"), "{e}");
+        let e = read_frame(&mut &f[..20], "x").unwrap_err();
+        assert!(e.to_string().contains("inside a frame header"), "{e}");
+        assert!(read_frame(&mut &f[..f.len() - 1], "x").is_err());
+        let mut huge = f.clone();
+        huge[8..12].copy_from_slice(&100_000u32.to_le_bytes());
+        assert!(read_frame(&mut &huge[..], "x")
+            .unwrap_err()
+            .to_string()
+            .contains("out of range"));
+    }
+
+    #[test]
+    fn replay_reads_what_was_recorded_and_says_what_is_missing() {
+        let dir = std::env::temp_dir().join(format!("avoharvest-replay-{}", std::process::id()));
+        let one = dir.join("f0");
+        std::fs::create_dir_all(&one).unwrap();
+        let f = frame();
+        image::RgbImage::from_raw(3, 2, f.color.clone())
+            .unwrap()
+            .save(one.join("color.png"))
+            .unwrap();
+        image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(3, 2, f.depth.clone())
+            .unwrap()
+            .save(one.join("depth.png"))
+            .unwrap();
+        std::fs::write(
+            one.join("intrinsics.yaml"),
+            "width: 3\nheight: 2\nfx: 615\nfy: 615.5\ncx: 1.5\ncy: 1\ndepth_scale_m: 0.001\n",
+        )
+        .unwrap();
+        let mut r = ReplayDir::open(&dir).unwrap();
+        let back = r.next_frame().unwrap().unwrap();
+        assert_eq!((back.color, back.depth), (f.color, f.depth));
+        assert!(r.next_frame().unwrap().is_none());
+        std::fs::write(
+            one.join("intrinsics.yaml"),
+            "width: 4\nheight: 2\nfx: 615\nfy: 615\ncx: 1\ncy: 1\ndepth_scale_m: 0.001\n",
+        )
+        .unwrap();
+        let e = load_frame_dir(&one).unwrap_err().to_string();
+        assert!(e.contains("must both be 4x2"), "{e}");
+        assert!(ReplayDir::open(&dir.join("nothing")).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
