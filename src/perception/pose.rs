@@ -214,6 +214,7 @@ pub fn euler_zyx(r: &Rotation3<f64>) -> [f64; 3] {
 pub fn pose_from_points(
     points: &[Point3<f64>],
     candidates: usize,
+    partly_hidden: bool,
     s: &PoseSettings,
 ) -> Result<FruitPose, PoseError> {
     if points.len() < s.min_points {
@@ -257,7 +258,21 @@ pub fn pose_from_points(
         let det = sxx * syy - sxy * sxy;
         let lmin = (tr / 2.0 - ((tr * tr / 4.0 - det).max(0.0)).sqrt()).max(0.0);
         let radius = 2.0 * lmin.sqrt();
-        centroid + ray * (2.0 / 3.0 * radius)
+        let spread = centroid + ray * (2.0 / 3.0 * radius);
+        // When part of the fruit is hidden the lateral spread shrinks and underestimates the
+        // radius, and the centroid slides towards the visible part; a sphere fitted to the
+        // surface still finds the centre then. (On a whole egg the spread is the better guess:
+        // the sphere's radius is a compromise between the egg's short and long radii.)
+        match sphere_fit(points) {
+            Some((c, r))
+                if partly_hidden
+                    && (0.02..=0.07).contains(&r)
+                    && (c - centroid).dot(&ray) > 0.0 =>
+            {
+                c
+            }
+            _ => spread,
+        }
     } else {
         centroid
     };
@@ -272,6 +287,76 @@ pub fn pose_from_points(
     })
 }
 
+/// Least-squares sphere through points (algebraic fit: x^2 + y^2 + z^2 + D x + E y + F z + G
+/// = 0): centre and radius, or `None` when degenerate.
+pub fn sphere_fit(points: &[Point3<f64>]) -> Option<(Point3<f64>, f64)> {
+    if points.len() < 4 {
+        return None;
+    }
+    // Centre the data for conditioning.
+    let n = points.len() as f64;
+    let m = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let mut ata = nalgebra::Matrix4::<f64>::zeros();
+    let mut atb = nalgebra::Vector4::<f64>::zeros();
+    for p in points {
+        let d = p.coords - m;
+        let row = nalgebra::Vector4::new(d.x, d.y, d.z, 1.0);
+        ata += row * row.transpose();
+        atb += row * -d.norm_squared();
+    }
+    let sol = ata.lu().solve(&atb)?;
+    let c = Vector3::new(-sol[0] / 2.0, -sol[1] / 2.0, -sol[2] / 2.0);
+    let r2 = c.norm_squared() - sol[3];
+    (r2 > 0.0).then(|| (Point3::from(c + m), r2.sqrt()))
+}
+
+/// Share of a mask's border that must touch something nearer (or the image edge) for the
+/// fruit to count as partly hidden.
+const HIDDEN_BORDER_SHARE: f64 = 0.15;
+/// Depth step (raw units, mm for Z16) that makes a neighbour "in front".
+const IN_FRONT_MM: i32 = 20;
+
+/// Share of the mask's border pixels whose outside neighbour is the image edge or valid
+/// depth clearly nearer than the fruit: how much of its outline an occluder (or the frame)
+/// makes.
+pub fn hidden_border_share(mask: &[bool], depth: &[u16], w: usize, h: usize) -> f64 {
+    let (mut border, mut hidden) = (0usize, 0usize);
+    for v in 0..h {
+        for u in 0..w {
+            let i = v * w + u;
+            if !mask[i] {
+                continue;
+            }
+            let mut is_border = false;
+            let mut is_hidden = false;
+            for (du, dv) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                let (x, y) = (u as i64 + du, v as i64 + dv);
+                if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
+                    is_border = true;
+                    is_hidden = true;
+                    continue;
+                }
+                let j = y as usize * w + x as usize;
+                if mask[j] {
+                    continue;
+                }
+                is_border = true;
+                let (dn, dm) = (i32::from(depth[j]), i32::from(depth[i]));
+                if dn > 0 && dm > 0 && dn < dm - IN_FRONT_MM {
+                    is_hidden = true;
+                }
+            }
+            border += usize::from(is_border);
+            hidden += usize::from(is_hidden);
+        }
+    }
+    if border == 0 {
+        0.0
+    } else {
+        hidden as f64 / border as f64
+    }
+}
+
 /// The whole chain for one detection.
 pub fn estimate(
     mask: &[bool],
@@ -282,7 +367,9 @@ pub fn estimate(
 ) -> Result<FruitPose, PoseError> {
     let pts = masked_points(mask, depth, depth_scale, k, s.depth_range_m)?;
     let kept = histogram_filter(&pts, s);
-    pose_from_points(&kept, pts.len(), s)
+    let hidden =
+        hidden_border_share(mask, depth, k.width as usize, k.height as usize) > HIDDEN_BORDER_SHARE;
+    pose_from_points(&kept, pts.len(), hidden, s)
 }
 
 #[cfg(test)]
@@ -377,6 +464,19 @@ mod tests {
             "{:?}",
             p.extents_m
         );
+    }
+
+    #[test]
+    fn sphere_fit_recovers_a_cap() {
+        let c = Point3::new(0.01, -0.02, 0.4);
+        let pts: Vec<Point3<f64>> = (0..200)
+            .map(|i| {
+                let (a, b) = (i as f64 * 0.37, (i % 20) as f64 / 20.0 * 1.2);
+                c + Vector3::new(b.sin() * a.cos(), b.sin() * a.sin(), -b.cos()) * 0.035
+            })
+            .collect();
+        let (fc, r) = sphere_fit(&pts).unwrap();
+        assert!((fc - c).norm() < 1e-9 && (r - 0.035).abs() < 1e-9);
     }
 
     #[test]
