@@ -2,7 +2,7 @@
 //! bound for what a detector's masks allow) and the noisy, holey D435-like depth.
 
 use avoharvest::config::Config;
-use avoharvest::perception::pose::{estimate, PoseSettings};
+use avoharvest::perception::pose::{estimate, PoseSettings, Roi};
 use avoharvest_sitl::orchard::{camera_pose, render, Scene};
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
@@ -33,7 +33,8 @@ fn centre_error_on_rendered_frames_with_and_without_the_surface_correction() {
                 .collect();
             let c = nalgebra::Vector3::from(t.center_cam_m);
             for (s, out) in [(&corrected, &mut with), (&plain, &mut without)] {
-                if let Ok(p) = estimate(&mask, &frame.depth_mm, 0.001, &k, s) {
+                if let Ok(p) = estimate(&mask, &frame.depth_mm, 0.001, &k, Roi(Some(t.bbox_px)), s)
+                {
                     out.push((p.center_m.coords - c).norm() * 1e3);
                 }
             }

@@ -80,6 +80,31 @@ pub struct FruitPose {
     pub candidates: usize,
 }
 
+/// The image region a mask lives in (its detection box), `[x1, y1, x2, y2)` in pixels;
+/// `None` is the whole image. Work stays inside it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Roi(pub Option<[u32; 4]>);
+
+impl Roi {
+    fn bounds(&self, k: &IntrinsicsConfig) -> [usize; 4] {
+        let [x1, y1, x2, y2] = self.0.unwrap_or([0, 0, k.width, k.height]);
+        [
+            x1.min(k.width) as usize,
+            y1.min(k.height) as usize,
+            x2.min(k.width) as usize,
+            y2.min(k.height) as usize,
+        ]
+    }
+    fn rows(&self, k: &IntrinsicsConfig) -> std::ops::Range<usize> {
+        let b = self.bounds(k);
+        b[1]..b[3]
+    }
+    fn cols(&self, k: &IntrinsicsConfig) -> std::ops::Range<usize> {
+        let b = self.bounds(k);
+        b[0]..b[2]
+    }
+}
+
 /// Back-projects the masked pixels with valid depth. `mask[i]` and `depth[i]` are row-major
 /// images of the intrinsics' size; `depth_scale` converts raw units to metres (0.001 for Z16 mm).
 pub fn masked_points(
@@ -87,6 +112,7 @@ pub fn masked_points(
     depth: &[u16],
     depth_scale: f64,
     k: &IntrinsicsConfig,
+    roi: Roi,
     range_m: [f64; 2],
 ) -> Result<Vec<Point3<f64>>, PoseError> {
     let want = (k.width * k.height) as usize;
@@ -98,16 +124,23 @@ pub fn masked_points(
     }
     let w = k.width as usize;
     let mut pts = Vec::new();
-    for (i, (&m, &d)) in mask.iter().zip(depth).enumerate() {
-        if !m || d == 0 {
-            continue;
+    for v in roi.rows(k) {
+        for u in roi.cols(k) {
+            let i = v * w + u;
+            let d = depth[i];
+            if !mask[i] || d == 0 {
+                continue;
+            }
+            let z = f64::from(d) * depth_scale;
+            if !(range_m[0]..=range_m[1]).contains(&z) {
+                continue;
+            }
+            pts.push(Point3::new(
+                (u as f64 - k.cx) / k.fx * z,
+                (v as f64 - k.cy) / k.fy * z,
+                z,
+            ));
         }
-        let z = f64::from(d) * depth_scale;
-        if !(range_m[0]..=range_m[1]).contains(&z) {
-            continue;
-        }
-        let (u, v) = ((i % w) as f64, (i / w) as f64);
-        pts.push(Point3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z));
     }
     Ok(pts)
 }
@@ -319,10 +352,11 @@ const IN_FRONT_MM: i32 = 20;
 /// Share of the mask's border pixels whose outside neighbour is the image edge or valid
 /// depth clearly nearer than the fruit: how much of its outline an occluder (or the frame)
 /// makes.
-pub fn hidden_border_share(mask: &[bool], depth: &[u16], w: usize, h: usize) -> f64 {
+fn hidden_border_share(mask: &[bool], depth: &[u16], k: &IntrinsicsConfig, roi: Roi) -> f64 {
+    let (w, h) = (k.width as usize, k.height as usize);
     let (mut border, mut hidden) = (0usize, 0usize);
-    for v in 0..h {
-        for u in 0..w {
+    for v in roi.rows(k) {
+        for u in roi.cols(k) {
             let i = v * w + u;
             if !mask[i] {
                 continue;
@@ -357,18 +391,18 @@ pub fn hidden_border_share(mask: &[bool], depth: &[u16], w: usize, h: usize) -> 
     }
 }
 
-/// The whole chain for one detection.
+/// The whole chain for one detection (`roi`: its box, to keep the work inside it).
 pub fn estimate(
     mask: &[bool],
     depth: &[u16],
     depth_scale: f64,
     k: &IntrinsicsConfig,
+    roi: Roi,
     s: &PoseSettings,
 ) -> Result<FruitPose, PoseError> {
-    let pts = masked_points(mask, depth, depth_scale, k, s.depth_range_m)?;
+    let pts = masked_points(mask, depth, depth_scale, k, roi, s.depth_range_m)?;
     let kept = histogram_filter(&pts, s);
-    let hidden =
-        hidden_border_share(mask, depth, k.width as usize, k.height as usize) > HIDDEN_BORDER_SHARE;
+    let hidden = hidden_border_share(mask, depth, k, roi) > HIDDEN_BORDER_SHARE;
     pose_from_points(&kept, pts.len(), hidden, s)
 }
 
@@ -444,7 +478,7 @@ mod tests {
         let c = Vector3::new(0.03, -0.02, 0.32);
         let (mask, depth) = scene(c, [0.034, 0.048, 0.034], Rotation3::identity(), 0.60, 3);
         let s = PoseSettings::default();
-        let p = estimate(&mask, &depth, 0.001, &k(), &s).unwrap();
+        let p = estimate(&mask, &depth, 0.001, &k(), Roi::default(), &s).unwrap();
         assert!(p.candidates > p.points, "the wall leak should be cut");
         let err = (p.center_m.coords - c).norm();
         let raw = (p.centroid_m.coords - c).norm();
@@ -493,7 +527,15 @@ mod tests {
         let rot = Rotation3::from_euler_angles(0.0, 0.0, 0.35);
         let c = Vector3::new(0.0, 0.0, 0.30);
         let (mask, depth) = scene(c, [0.033, 0.05, 0.033], rot, 0.8, 0);
-        let p = estimate(&mask, &depth, 0.001, &k(), &PoseSettings::default()).unwrap();
+        let p = estimate(
+            &mask,
+            &depth,
+            0.001,
+            &k(),
+            Roi::default(),
+            &PoseSettings::default(),
+        )
+        .unwrap();
         // The long axis is tilted 0.35 rad in the image plane: yaw about the optical axis.
         assert!((p.euler_rad[2] - 0.35).abs() < 0.05, "{:?}", p.euler_rad);
     }
@@ -507,6 +549,7 @@ mod tests {
             &vec![0; n],
             0.001,
             &k,
+            Roi::default(),
             &PoseSettings::default(),
         )
         .unwrap_err();
@@ -516,6 +559,7 @@ mod tests {
             &[1000; 10],
             0.001,
             &k,
+            Roi::default(),
             &PoseSettings::default(),
         )
         .unwrap_err();
