@@ -12,6 +12,7 @@ use rand::{Rng, SeedableRng};
 use std::fmt::Write as _;
 use std::path::Path;
 
+use crate::frames::{save_color, save_depth};
 use crate::orchard::{camera_pose, render, Frame, Scene};
 
 /// Fruits with fewer visible pixels get no label (too small to segment).
@@ -214,16 +215,14 @@ pub fn write(
             _ => "train",
         };
         let name = format!("{i:05}");
-        let img = image::RgbImage::from_raw(frame.width, frame.height, frame.color.clone())
-            .context("colour buffer size")?;
-        img.save(out.join("images").join(split).join(format!("{name}.png")))?;
-        let depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
-            frame.width,
-            frame.height,
-            frame.depth_mm.clone(),
-        )
-        .context("depth buffer size")?;
-        depth.save(out.join("depth").join(split).join(format!("{name}.png")))?;
+        save_color(
+            &out.join("images").join(split).join(format!("{name}.png")),
+            &frame,
+        )?;
+        save_depth(
+            &out.join("depth").join(split).join(format!("{name}.png")),
+            &frame,
+        )?;
         std::fs::write(
             out.join("labels").join(split).join(format!("{name}.txt")),
             labels(&frame),

@@ -22,23 +22,31 @@ struct Truth<'a> {
     fruits: &'a [FruitTruth],
 }
 
-/// Writes the four files of `frame` into `dir` (created when missing).
-pub fn write_frame(dir: &Path, frame: &Frame, k: &IntrinsicsConfig) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let color = image::RgbImage::from_raw(frame.width, frame.height, frame.color.clone())
+/// Saves the colour image as an RGB8 PNG.
+pub fn save_color(path: &Path, frame: &Frame) -> Result<()> {
+    let img = image::RgbImage::from_raw(frame.width, frame.height, frame.color.clone())
         .context("colour buffer size")?;
-    color
-        .save(dir.join("color.png"))
-        .with_context(|| format!("writing {}", dir.join("color.png").display()))?;
-    let depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
+    img.save(path)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Saves the depth image as a 16-bit greyscale PNG (millimetres).
+pub fn save_depth(path: &Path, frame: &Frame) -> Result<()> {
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
         frame.width,
         frame.height,
         frame.depth_mm.clone(),
     )
     .context("depth buffer size")?;
-    depth
-        .save(dir.join("depth.png"))
-        .with_context(|| format!("writing {}", dir.join("depth.png").display()))?;
+    img.save(path)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Writes the four files of `frame` into `dir` (created when missing).
+pub fn write_frame(dir: &Path, frame: &Frame, k: &IntrinsicsConfig) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    save_color(&dir.join("color.png"), frame)?;
+    save_depth(&dir.join("depth.png"), frame)?;
     let yaml = serde_yaml::to_string(&Intrinsics {
         k,
         depth_scale_m: 0.001,

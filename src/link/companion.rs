@@ -1344,30 +1344,16 @@ impl Core {
             );
             return;
         };
-        if !self.status.link_up {
-            self.ack_gcs(
-                sys,
-                comp,
-                c.command,
-                MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
-                0,
-            );
-            return;
-        }
         let (tx, rx) = oneshot::channel();
         let req = OperatorRequest {
             mission: c.param1 as u32,
             max_fruits: c.param2 as u32,
             reply: tx,
         };
-        if op.try_send(req).is_err() {
-            self.ack_gcs(
-                sys,
-                comp,
-                c.command,
-                MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
-                0,
-            );
+        // No autopilot, or the engine is busy with a previous start: try again later.
+        if !self.status.link_up || op.try_send(req).is_err() {
+            let result = MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+            self.ack_gcs(sys, comp, c.command, result, 0);
             return;
         }
         // The engine answers within its own time; until then the GCS sees IN_PROGRESS.
