@@ -651,7 +651,11 @@ impl Core {
     fn emit(&mut self, e: Event) {
         // Status first, so a reader reacting to the event sees the state that caused it.
         self.publish();
-        tracing::info!("link event: {e:?}");
+        if matches!(e, Event::Connected { .. }) {
+            tracing::info!("link event: {e:?}");
+        } else {
+            tracing::warn!("link event: {e:?}");
+        }
         let _ = self.events.send(e);
     }
 
@@ -749,7 +753,7 @@ impl Core {
 
     fn release(&mut self, why: &str) {
         if self.control.take().is_some() {
-            tracing::warn!("setpoints stopped: {why}");
+            tracing::info!("setpoints stopped: {why}");
         }
         self.hover = None;
         self.publish();
