@@ -1,7 +1,7 @@
 //! The companion's link against the mock autopilot, over real loopback sockets.
 
 use avoharvest::config::{Config, LinkConfig};
-use avoharvest::link::codec::{decode, encode};
+use avoharvest::link::codec::{decode, encode, text};
 use avoharvest::link::companion::{self, Event, LinkHandle, OperatorRequest};
 use avoharvest::link::flavour::Flavour;
 use avoharvest::params::Params;
@@ -418,13 +418,7 @@ async fn without_camera_or_servos_a_start_is_denied_with_a_reason() {
         MavResult::MAV_RESULT_DENIED
     );
     let (text, _) = gcs_recv(gcs, 3.0, |h, m| match m {
-        MavMessage::STATUSTEXT(t) if h.component_id == 191 => Some(
-            t.text
-                .to_str()
-                .unwrap_or("")
-                .trim_end_matches('\0')
-                .to_string(),
-        ),
+        MavMessage::STATUSTEXT(t) if h.component_id == 191 => Some(text(&t.text)),
         _ => None,
     })
     .await;
@@ -467,11 +461,7 @@ async fn parameters_list_set_and_refuse() {
     };
     let value_of_hover_tol = |h: &MavHeader, m: &MavMessage| match m {
         MavMessage::PARAM_VALUE(p)
-            if h.component_id == 191
-                && p.param_id
-                    .to_str()
-                    .unwrap_or("")
-                    .starts_with("AVO_HOVER_TOL") =>
+            if h.component_id == 191 && text(&p.param_id) == "AVO_HOVER_TOL" =>
         {
             Some(p.param_value)
         }
@@ -513,14 +503,7 @@ async fn long_status_text_is_chunked_and_everything_is_in_the_tlog() {
     wait_until(5.0, || link.status().link_up).await;
     link.named_float("hv_drift", 0.021).unwrap();
     let (v, _) = gcs_recv(&s, 3.0, |h, m| match m {
-        MavMessage::NAMED_VALUE_FLOAT(n) if h.component_id == 191 => Some((
-            n.name
-                .to_str()
-                .unwrap_or("")
-                .trim_end_matches('\0')
-                .to_string(),
-            n.value,
-        )),
+        MavMessage::NAMED_VALUE_FLOAT(n) if h.component_id == 191 => Some((text(&n.name), n.value)),
         _ => None,
     })
     .await;
@@ -531,15 +514,9 @@ async fn long_status_text_is_chunked_and_everything_is_in_the_tlog() {
     let mut chunks = Vec::new();
     while chunks.len() < 2 {
         let (c, _) = gcs_recv(&s, 3.0, |h, m| match m {
-            MavMessage::STATUSTEXT(t) if h.component_id == 191 => Some((
-                t.id,
-                t.chunk_seq,
-                t.text
-                    .to_str()
-                    .unwrap_or("")
-                    .trim_end_matches('\0')
-                    .to_string(),
-            )),
+            MavMessage::STATUSTEXT(t) if h.component_id == 191 => {
+                Some((t.id, t.chunk_seq, text(&t.text)))
+            }
             _ => None,
         })
         .await;

@@ -119,6 +119,12 @@ pub fn command_int_as_long(
     }
 }
 
+/// A MAVLink char array (STATUSTEXT text, parameter id, value name) as a string, NUL padding
+/// removed; invalid UTF-8 gives an empty string.
+pub fn text<const N: usize>(c: &mavlink::types::CharArray<N>) -> String {
+    c.to_str().unwrap_or("").trim_end_matches('\0').to_string()
+}
+
 /// True when the frame carries a MAVLink 2 signature.
 pub fn is_signed(frame: &[u8]) -> bool {
     frame.first() == Some(&V2_MAGIC) && frame.get(2).is_some_and(|f| f & INCOMPAT_SIGNED != 0)

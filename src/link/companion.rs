@@ -21,7 +21,7 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::time::Instant;
 
 use super::address::LinkAddress;
-use super::codec::{command_int_as_long, decode_verified, encode_signed, is_signed};
+use super::codec::{command_int_as_long, decode_verified, encode_signed, is_signed, text};
 use super::command::{CommandOutcome, CommandPolicy, CommandStep, PendingCommand};
 use super::flavour::{Flavour, AUTOPILOT_COMPONENT};
 use super::transport::{self, TransportError};
@@ -232,13 +232,7 @@ impl LinkHandle {
     }
 
     fn param(&self, name: &str, default: f32) -> f64 {
-        f64::from(
-            self.params
-                .lock()
-                .ok()
-                .and_then(|p| p.get(name))
-                .unwrap_or(default),
-        )
+        param_value(&self.params, name, default)
     }
 
     /// Moves the vehicle by `offset_ned_m`, bounded to AVO_STEP_MAX, and waits until it has
@@ -628,9 +622,15 @@ fn streams(cfg: &LinkConfig) -> [(u32, &'static str, f64); 5] {
     ]
 }
 
-/// A MAVLink parameter id as a string (NUL padding removed).
-fn param_id(id: &mavlink::types::CharArray<16>) -> String {
-    id.to_str().unwrap_or("").trim_end_matches('\0').to_string()
+/// An operator parameter's value, or `default` if the store is unavailable.
+fn param_value(params: &SharedParams, name: &str, default: f32) -> f64 {
+    f64::from(
+        params
+            .lock()
+            .ok()
+            .and_then(|p| p.get(name))
+            .unwrap_or(default),
+    )
 }
 
 fn unix_us() -> u64 {
@@ -870,7 +870,7 @@ impl Core {
             MavMessage::PARAM_REQUEST_READ(p)
                 if self.addressed_to_us(p.target_system, p.target_component) =>
             {
-                let by_name = params::spec_index(&param_id(&p.param_id));
+                let by_name = params::spec_index(&text(&p.param_id));
                 let i = if p.param_index >= 0 {
                     Some(p.param_index as usize)
                 } else {
@@ -883,7 +883,7 @@ impl Core {
             MavMessage::PARAM_SET(p)
                 if self.addressed_to_us(p.target_system, p.target_component) =>
             {
-                let name = param_id(&p.param_id);
+                let name = text(&p.param_id);
                 let value = match params::spec_index(&name).map(|i| &params::SPECS[i]) {
                     // INT32 parameters travel bit-cast in the float field.
                     Some(s)
@@ -1389,13 +1389,7 @@ impl Core {
     }
 
     fn param(&self, name: &str, default: f32) -> f64 {
-        f64::from(
-            self.params
-                .lock()
-                .ok()
-                .and_then(|p| p.get(name))
-                .unwrap_or(default),
-        )
+        param_value(&self.params, name, default)
     }
 
     fn send_param(&mut self, i: usize) {
