@@ -17,12 +17,14 @@ use crate::orchard::{camera_pose, render, Frame, Scene};
 
 /// Fruits with fewer visible pixels get no label (too small to segment).
 pub const MIN_LABEL_PX: usize = 40;
+/// Parts of a split fruit smaller than this are left out of its polygon.
+const MIN_PART_PX: usize = 10;
 
-/// Outer boundary (pixel centres, clockwise in image coordinates) of the largest
-/// 8-connected region where `mask` is true; empty when there is none.
-pub fn largest_contour(mask: &[bool], w: usize, h: usize) -> Vec<(usize, usize)> {
+/// Outer boundaries (pixel centres, clockwise in image coordinates) of the 8-connected
+/// regions of `mask` with at least `min_px` pixels, largest first.
+pub fn contours(mask: &[bool], w: usize, h: usize, min_px: usize) -> Vec<Vec<(usize, usize)>> {
     let mut label = vec![0u32; w * h];
-    let mut best = (0usize, 0usize); // (size, start index)
+    let mut regions = Vec::new(); // (size, first pixel in raster order, label)
     let mut next = 1;
     let mut stack = Vec::new();
     for start in 0..w * h {
@@ -47,34 +49,35 @@ pub fn largest_contour(mask: &[bool], w: usize, h: usize) -> Vec<(usize, usize)>
                 }
             }
         }
-        if size > best.0 {
-            best = (size, start);
+        if size >= min_px.max(1) {
+            regions.push((size, start, next));
         }
         next += 1;
     }
-    if best.0 == 0 {
-        return Vec::new();
-    }
-    let id = label[best.1];
+    regions.sort_by_key(|r| std::cmp::Reverse(r.0));
+    regions
+        .iter()
+        .map(|&(_, start, id)| trace(&label, id, start, w, h))
+        .collect()
+}
+
+/// Moore-neighbour tracing of region `id` from its first pixel in raster order (whose west
+/// side is outside).
+fn trace(label: &[u32], id: u32, first: usize, w: usize, h: usize) -> Vec<(usize, usize)> {
     let inside = |x: i64, y: i64| {
         x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && label[y as usize * w + x as usize] == id
     };
-    // Moore-neighbour tracing from the first pixel in raster order (its west side is outside).
-    let start = ((best.1 % w) as i64, (best.1 / w) as i64);
+    let start = ((first % w) as i64, (first / w) as i64);
     let mut contour = vec![(start.0 as usize, start.1 as usize)];
     let mut cur = start;
     let mut dir = 6usize; // we entered from the west: search starts pointing west
     for _ in 0..4 * w * h {
-        let mut found = None;
-        for k in 0..8 {
-            let d = (dir + k) % 8;
-            let (dx, dy) = NEIGHBOURS[d];
-            if inside(cur.0 + dx, cur.1 + dy) {
-                found = Some(d);
-                break;
-            }
-        }
-        let Some(d) = found else { break }; // a single pixel
+        let Some(d) = (0..8)
+            .map(|k| (dir + k) % 8)
+            .find(|&d| inside(cur.0 + NEIGHBOURS[d].0, cur.1 + NEIGHBOURS[d].1))
+        else {
+            break; // a single pixel
+        };
         cur = (cur.0 + NEIGHBOURS[d].0, cur.1 + NEIGHBOURS[d].1);
         if cur == start {
             break;
@@ -84,6 +87,39 @@ pub fn largest_contour(mask: &[bool], w: usize, h: usize) -> Vec<(usize, usize)>
         dir = (d + 5) % 8;
     }
     contour
+}
+
+/// One polygon for a fruit whose visible part is split (a leaf in front of it): each ring is
+/// entered at its point nearest the previous ring's entry, walked round, and the bridges are
+/// walked back at the end, so each bridge is a zero-width slit and an even-odd fill covers
+/// exactly the rings (what Ultralytics does when it converts multi-part masks).
+pub fn merge_rings(rings: &[Vec<(usize, usize)>]) -> Vec<(usize, usize)> {
+    let d2 = |a: (usize, usize), b: (usize, usize)| {
+        (a.0 as f64 - b.0 as f64).powi(2) + (a.1 as f64 - b.1 as f64).powi(2)
+    };
+    let mut out = Vec::new();
+    let mut entries = Vec::new();
+    for ring in rings.iter().filter(|r| !r.is_empty()) {
+        let e = match out.last() {
+            None => 0,
+            Some(&prev) => (0..ring.len())
+                .min_by(|&i, &j| d2(prev, ring[i]).total_cmp(&d2(prev, ring[j])))
+                .unwrap_or(0),
+        };
+        out.extend(ring[e..].iter().chain(&ring[..e]).copied());
+        out.push(ring[e]);
+        entries.push(ring[e]);
+    }
+    let n = entries.len();
+    if n == 1 {
+        // A single ring closes by itself: no repeated start point.
+        out.pop();
+    }
+    if n > 2 {
+        // Back along the bridges; the polygon's closing edge returns to the first entry.
+        out.extend(entries[1..n - 1].iter().rev());
+    }
+    out
 }
 
 /// Clockwise from north-west: N, NE, E, SE, S, SW, W, NW.
@@ -156,7 +192,11 @@ pub fn labels(frame: &Frame) -> String {
     for t in frame.truth.iter().filter(|t| t.visible_px >= MIN_LABEL_PX) {
         let tag = t.id as u16 + 1;
         let mask: Vec<bool> = frame.fruit_id.iter().map(|&i| i == tag).collect();
-        let poly = simplify(&largest_contour(&mask, w, h), 1.0);
+        let rings: Vec<_> = contours(&mask, w, h, MIN_PART_PX)
+            .iter()
+            .map(|c| simplify(c, 1.0))
+            .collect();
+        let poly = merge_rings(&rings);
         if poly.len() < 3 {
             continue;
         }
@@ -251,13 +291,60 @@ mod tests {
         }
         // A smaller separate blob is ignored.
         m[7 * w + 7] = true;
-        let c = largest_contour(&m, w, h);
+        let all = contours(&m, w, h, 1);
+        assert_eq!(all.len(), 2);
+        let c = all[0].clone();
         assert_eq!(c.len(), 12, "{c:?}");
         assert!(c.iter().all(|&(x, y)| x == 1 || x == 4 || y == 2 || y == 5));
         let s = simplify(&c, 0.5);
         let mut corners = s.clone();
         corners.sort();
         assert_eq!(corners, vec![(1, 2), (1, 5), (4, 2), (4, 5)], "{s:?}");
+    }
+
+    fn fill(poly: &[(usize, usize)], x: f64, y: f64) -> bool {
+        let mut inside = false;
+        for i in 0..poly.len() {
+            let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+            let (ax, ay, bx, by) = (a.0 as f64, a.1 as f64, b.0 as f64, b.1 as f64);
+            if (ay > y) != (by > y) && x < ax + (y - ay) / (by - ay) * (bx - ax) {
+                inside = !inside;
+            }
+        }
+        inside
+    }
+
+    #[test]
+    fn split_parts_become_one_polygon_covering_both() {
+        let (w, h) = (12, 6);
+        let mut m = vec![false; w * h];
+        for y in 1..5 {
+            for x in (1..4).chain(7..11) {
+                m[y * w + x] = true;
+            }
+        }
+        let rings = contours(&m, w, h, 1);
+        assert_eq!(rings.len(), 2);
+        let p = merge_rings(&rings);
+        // Interiors of both parts are in, the gap between them is out.
+        assert!(fill(&p, 2.0, 2.5) && fill(&p, 9.0, 2.5), "{p:?}");
+        assert!(!fill(&p, 5.0, 2.5) && !fill(&p, 5.5, 1.5), "{p:?}");
+        // Three parts: the middle one too, gaps out.
+        let mut m3 = vec![false; 18 * 6];
+        for y in 1..5 {
+            for x in (1..4).chain(7..10).chain(13..16) {
+                m3[y * 18 + x] = true;
+            }
+        }
+        let p3 = merge_rings(&contours(&m3, 18, 6, 1));
+        assert!(
+            fill(&p3, 2.0, 2.5) && fill(&p3, 8.0, 2.5) && fill(&p3, 14.0, 2.5),
+            "{p3:?}"
+        );
+        assert!(!fill(&p3, 5.0, 2.5) && !fill(&p3, 11.0, 3.5), "{p3:?}");
+        // One part: no repeated point.
+        let one = merge_rings(&contours(&m3[..], 18, 6, 1)[..1]);
+        assert_ne!(one.first(), one.last());
     }
 
     #[test]
