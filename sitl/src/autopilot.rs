@@ -187,6 +187,16 @@ pub async fn spawn(cfg: AutopilotConfig) -> Result<AutopilotHandle, transport::T
     })
 }
 
+/// What the companion-link faults do to one frame.
+enum Gate {
+    /// Lost (cut link or packet loss).
+    Drop,
+    /// Through at once.
+    Now,
+    /// Through at this mock time (latency).
+    Later(f64),
+}
+
 #[derive(Clone, Copy, PartialEq)]
 enum Port {
     Companion,
@@ -262,6 +272,18 @@ impl Mock {
         self.start.elapsed().as_secs_f64()
     }
 
+    /// Applies the companion-link faults to one frame, either way.
+    fn fault_gate(&mut self) -> Gate {
+        let f = *self.faults.lock().unwrap_or_else(|e| e.into_inner());
+        if f.cut || self.rng.random_bool(f.loss.clamp(0.0, 1.0)) {
+            Gate::Drop
+        } else if f.latency_ms > 0 {
+            Gate::Later(self.now() + f.latency_ms as f64 * 1e-3)
+        } else {
+            Gate::Now
+        }
+    }
+
     fn flavour(&self) -> Flavour {
         self.cfg.flavour
     }
@@ -283,18 +305,11 @@ impl Mock {
         loop {
             tokio::select! {
                 f = comp.rx.recv() => match f {
-                    Some(f) => {
-                        let fl = *self.faults.lock().unwrap_or_else(|e| e.into_inner());
-                        if fl.cut || self.rng.random_bool(fl.loss.clamp(0.0, 1.0)) {
-                            continue;
-                        }
-                        if fl.latency_ms > 0 {
-                            let due = self.now() + fl.latency_ms as f64 * 1e-3;
-                            self.delayed.push_back((due, f, true));
-                        } else {
-                            self.on_frame(&f, Port::Companion);
-                        }
-                    }
+                    Some(f) => match self.fault_gate() {
+                        Gate::Drop => {}
+                        Gate::Now => self.on_frame(&f, Port::Companion),
+                        Gate::Later(due) => self.delayed.push_back((due, f, true)),
+                    },
                     None => return,
                 },
                 f = async { match &mut gcs_rx { Some(r) => r.recv().await, None => std::future::pending().await } } => {
@@ -345,18 +360,15 @@ impl Mock {
                     let _ = t.try_send(frame);
                 }
             }
-            Port::Companion => {
-                let f = *self.faults.lock().unwrap_or_else(|e| e.into_inner());
-                if f.cut || self.rng.random_bool(f.loss.clamp(0.0, 1.0)) {
-                    return;
+            Port::Companion => match self.fault_gate() {
+                Gate::Drop => {}
+                Gate::Later(due) => self.delayed.push_back((due, frame, false)),
+                Gate::Now => {
+                    if let Some(t) = &self.to_companion {
+                        let _ = t.try_send(frame);
+                    }
                 }
-                if f.latency_ms > 0 {
-                    let due = self.now() + f.latency_ms as f64 * 1e-3;
-                    self.delayed.push_back((due, frame, false));
-                } else if let Some(t) = &self.to_companion {
-                    let _ = t.try_send(frame);
-                }
-            }
+            },
         }
     }
 

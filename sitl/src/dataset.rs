@@ -349,14 +349,7 @@ mod tests {
 
     #[test]
     fn labels_are_normalised_polygons_one_per_visible_fruit() {
-        let k = IntrinsicsConfig {
-            width: 320,
-            height: 240,
-            fx: 307.5,
-            fy: 307.5,
-            cx: 160.0,
-            cy: 120.0,
-        };
+        let k = crate::orchard::tests::k();
         let frame = render(&Scene::generate(4, 6), &k, &nalgebra::Isometry3::identity());
         let text = labels(&frame);
         let lines: Vec<&str> = text.lines().collect();

@@ -558,10 +558,11 @@ pub fn camera_pose(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn k() -> IntrinsicsConfig {
+    /// A half-size D435-like camera, for fast tests here and in the dataset module.
+    pub(crate) fn k() -> IntrinsicsConfig {
         IntrinsicsConfig {
             width: 320,
             height: 240,

@@ -307,11 +307,6 @@ impl LinkHandle {
         self.status.borrow().clone()
     }
 
-    /// A receiver of status updates.
-    pub fn watch_status(&self) -> watch::Receiver<Status> {
-        self.status.clone()
-    }
-
     /// A receiver of events from now on.
     pub fn events(&self) -> broadcast::Receiver<Event> {
         self.events.subscribe()
