@@ -86,6 +86,9 @@ enum Command {
         #[arg(long, value_name = "PATH")]
         tlog: Option<PathBuf>,
     },
+    /// Detect and locate fruit in one RGB-D frame: poses in the camera and arm frames, closest
+    /// first, and whether the arms can harvest each from where the vehicle is.
+    Perceive(PerceiveArgs),
     /// Task-feasible workspace analysis: volumes, self-collision, camera coverage.
     Workspace {
         /// Voxel edge in mm (overrides workspace.resolution_mm).
@@ -98,6 +101,35 @@ enum Command {
         #[arg(long, value_name = "FILE.png")]
         plot: Option<PathBuf>,
     },
+}
+
+/// Arguments of `perceive`.
+#[derive(clap::Args)]
+struct PerceiveArgs {
+    /// Colour image (PNG, RGB8).
+    #[arg(long, value_name = "FILE.png")]
+    color: PathBuf,
+    /// Depth aligned to colour (16-bit PNG; units from the intrinsics file).
+    #[arg(long, value_name = "FILE.png")]
+    depth: PathBuf,
+    /// Colour intrinsics (width, height, fx, fy, cx, cy, depth_scale_m).
+    #[arg(long, value_name = "FILE.yaml")]
+    intrinsics: PathBuf,
+    /// An Ultralytics YOLOv8-seg ONNX export; the built-in avocado model when omitted.
+    #[arg(long, value_name = "FILE.onnx")]
+    model: Option<PathBuf>,
+    /// Minimum detection score.
+    #[arg(long, default_value_t = 0.25)]
+    conf: f32,
+    /// NMS IoU threshold.
+    #[arg(long, default_value_t = 0.7)]
+    iou: f32,
+    /// Machine-readable output.
+    #[arg(long)]
+    json: bool,
+    /// Draw masks, boxes and pose axes over the image to this PNG.
+    #[arg(long, value_name = "OUT.png")]
+    overlay: Option<PathBuf>,
 }
 
 fn parse_list(what: &str, s: &str, allowed: &[usize]) -> Result<Vec<f64>> {
@@ -159,6 +191,7 @@ fn run(cli: Cli) -> Result<()> {
             plot: plot_path,
         } => workspace(cli.config, resolution_mm, json, plot_path),
         Command::Run { fc, tlog } => run_service(cli.config, fc, tlog),
+        Command::Perceive(a) => perceive(cli.config, &a),
     }
 }
 
@@ -333,6 +366,122 @@ fn workspace(
         println!("  figure: {}", p.display());
     }
     Ok(())
+}
+
+fn perceive(config: Option<PathBuf>, a: &PerceiveArgs) -> Result<()> {
+    use avoharvest::perception::{
+        decode::DecodeSettings, detector::Detector, overlay, pipeline::Pipeline,
+        pose::PoseSettings, source::load_frame_files,
+    };
+    for (name, v) in [("--conf", a.conf), ("--iou", a.iou)] {
+        if !(v > 0.0 && v < 1.0) {
+            bail!("{name} must be in (0, 1) (got {v})");
+        }
+    }
+    let frame = load_frame_files(&a.color, &a.depth, &a.intrinsics)?;
+    let settings = DecodeSettings {
+        conf: a.conf,
+        iou: a.iou,
+        ..DecodeSettings::default()
+    };
+    let v = load_validated(config.as_deref(), None)?;
+    let detector = match &a.model {
+        Some(p) => Detector::load(p, (640, 640), settings)?,
+        None => Detector::builtin(settings)?,
+    };
+    let pipeline = Pipeline {
+        detector,
+        camera: avoharvest::camera::Camera::new(&v.config.camera),
+        workspace: v.workspace,
+        pose: PoseSettings::default(),
+    };
+    let out = pipeline.run(&frame)?;
+    if let Some(path) = &a.overlay {
+        let camera = avoharvest::camera::Camera {
+            intrinsics: frame.intrinsics,
+            ..pipeline.camera.clone()
+        };
+        overlay::draw(&frame.color, &camera, &out.instances, &out.located.fruits)?
+            .save(path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let r3 = |p: &Point3<f64>| [p.x, p.y, p.z].map(|c| (c * 1e4).round() / 1e4);
+    if a.json {
+        let fruits: Vec<_> = out
+            .located
+            .fruits
+            .iter()
+            .map(|f| {
+                json!({
+                    "score": f.score,
+                    "class": f.class,
+                    "bbox_px": f.bbox_px,
+                    "mask_area_px": f.mask_area_px,
+                    "position_cam_m": r3(&f.pose.center_m),
+                    "position_arm_m": r3(&f.position_arm_m),
+                    "euler_rad": f.pose.euler_rad,
+                    "feasible": f.feasible,
+                })
+            })
+            .collect();
+        let unlocated: Vec<_> = out
+            .located
+            .rejected
+            .iter()
+            .map(|(b, why)| json!({"bbox_px": b, "reason": why}))
+            .collect();
+        println!(
+            "{}",
+            json!({"fruits": fruits, "unlocated": unlocated, "timing_ms": timing_json(&out.timing)})
+        );
+        return Ok(());
+    }
+    let (w, h) = pipeline.detector.input_size();
+    println!(
+        "{} fruit(s) located, {} detection(s) without a pose (model input {w}x{h})",
+        out.located.fruits.len(),
+        out.located.rejected.len()
+    );
+    for (n, f) in out.located.fruits.iter().enumerate() {
+        let c = f.pose.center_m;
+        let p = f.position_arm_m * 1e3;
+        println!(
+            "  {}. score {:.2}  camera ({:.3}, {:.3}, {:.3}) m  arm ({:.0}, {:.0}, {:.0}) mm  {}",
+            n + 1,
+            f.score,
+            c.x,
+            c.y,
+            c.z,
+            p.x,
+            p.y,
+            p.z,
+            if f.feasible {
+                "harvestable here"
+            } else {
+                "needs a reposition"
+            }
+        );
+    }
+    for (b, why) in &out.located.rejected {
+        println!("  box {b:?}: {why}");
+    }
+    let t = out.timing;
+    println!(
+        "  time: preprocess {:.1} ms, inference {:.1} ms, postprocess {:.1} ms, pose {:.2} ms, total {:.1} ms",
+        t.preprocess, t.inference, t.postprocess, t.pose, t.total
+    );
+    Ok(())
+}
+
+fn timing_json(t: &avoharvest::perception::pipeline::Timing) -> serde_json::Value {
+    let r = |v: f64| (v * 1e3).round() / 1e3;
+    json!({
+        "preprocess": r(t.preprocess),
+        "inference": r(t.inference),
+        "postprocess": r(t.postprocess),
+        "pose": r(t.pose),
+        "total": r(t.total),
+    })
 }
 
 fn run_service(config: Option<PathBuf>, fc: Option<String>, tlog: Option<PathBuf>) -> Result<()> {

@@ -12,10 +12,17 @@ use std::path::Path;
 use crate::robot::Robot;
 use crate::workspace::{flags, WorkspaceMap};
 
-/// The figure could not be drawn or written.
+/// A figure (workspace plot, detection overlay) could not be drawn or written.
 #[derive(Debug, thiserror::Error)]
-#[error("cannot draw the workspace figure: {0}")]
+#[error("cannot draw the figure: {0}")]
 pub struct PlotError(String);
+
+impl PlotError {
+    /// An error with this message.
+    pub fn new(msg: impl Into<String>) -> Self {
+        Self(msg.into())
+    }
+}
 
 const SCALE: f64 = 0.62; // pixels per mm
 const PANEL_GAP: i32 = 40;
@@ -74,7 +81,7 @@ impl Panel {
     }
 }
 
-fn err<E: std::fmt::Display>(e: E) -> PlotError {
+pub(crate) fn err<E: std::fmt::Display>(e: E) -> PlotError {
     PlotError(e.to_string())
 }
 
@@ -350,7 +357,7 @@ fn legend<DB: DrawingBackend>(
 }
 
 /// Draws `s` with the 8x8 bitmap font, each font pixel `scale` pixels wide.
-fn text<DB: DrawingBackend>(
+pub(crate) fn text<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     x: i32,
     y: i32,

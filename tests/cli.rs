@@ -199,3 +199,86 @@ fn run_starts_without_an_autopilot_and_stops_cleanly_on_ctrl_c() {
         "{err}"
     );
 }
+
+/// An intrinsics file for the fixture frames (the built-in D435 colour stream at 640x480).
+fn fixture_intrinsics() -> std::path::PathBuf {
+    let k = avoharvest::config::Config::builtin()
+        .unwrap()
+        .camera
+        .intrinsics;
+    let p = std::env::temp_dir().join(format!("avoharvest-k-{}.yaml", std::process::id()));
+    std::fs::write(
+        &p,
+        format!(
+            "width: {}\nheight: {}\nfx: {}\nfy: {}\ncx: {}\ncy: {}\ndepth_scale_m: 0.001\n",
+            k.width, k.height, k.fx, k.fy, k.cx, k.cy
+        ),
+    )
+    .unwrap();
+    p
+}
+
+#[test]
+fn perceive_locates_fruit_closest_first_and_draws_an_overlay() {
+    let k = fixture_intrinsics();
+    let png = std::env::temp_dir().join(format!("avoharvest-ov-{}.png", std::process::id()));
+    let perceive = |color: &str, depth: &str, more: &[&str]| {
+        let mut args = vec![
+            "perceive",
+            "--color",
+            color,
+            "--depth",
+            depth,
+            "--intrinsics",
+            k.to_str().unwrap(),
+        ];
+        args.extend_from_slice(more);
+        avoharvest(&args)
+    };
+    let (color, depth) = (
+        "tests/fixtures/ultralytics/00009.png",
+        "tests/fixtures/ultralytics/00009_depth.png",
+    );
+    let (rc, out, err) = perceive(
+        color,
+        depth,
+        &["--json", "--overlay", png.to_str().unwrap()],
+    );
+    assert_eq!(rc, 0, "{err}");
+    let v = json(&out);
+    let fruits = v["fruits"].as_array().expect("fruits");
+    assert!(!fruits.is_empty(), "{v}");
+    let mut last = 0.0;
+    for f in fruits {
+        let p: Vec<f64> = serde_json::from_value(f["position_cam_m"].clone()).unwrap();
+        let d = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        assert!(d >= last, "not closest first: {v}");
+        last = d;
+        assert!(f["position_arm_m"].as_array().unwrap().len() == 3);
+        assert!(f["euler_rad"].as_array().unwrap().len() == 3);
+        assert!(f["feasible"].is_boolean() && f["score"].as_f64().unwrap() > 0.25);
+        assert!(f["mask_area_px"].as_u64().unwrap() > 0);
+    }
+    for stage in ["preprocess", "inference", "postprocess", "pose", "total"] {
+        assert!(
+            v["timing_ms"][stage].as_f64().unwrap() >= 0.0,
+            "{stage}: {v}"
+        );
+    }
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    std::fs::remove_file(&png).ok();
+
+    // A file that is not a model: a clear error naming it, non-zero exit.
+    let (rc, _, err) = perceive(color, depth, &["--model", color]);
+    assert_ne!(rc, 0);
+    assert!(
+        err.contains("00009.png: not a usable YOLOv8-seg ONNX model"),
+        "{err}"
+    );
+    // A depth image that is not 16-bit.
+    let (rc, _, err) = perceive(color, "tests/fixtures/ultralytics/00009_mask0.png", &[]);
+    assert_ne!(rc, 0);
+    assert!(err.contains("16-bit"), "{err}");
+    std::fs::remove_file(&k).ok();
+}

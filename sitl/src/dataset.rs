@@ -215,6 +215,31 @@ pub fn labels(frame: &Frame) -> String {
     out
 }
 
+/// The scene seed of image `i` of a dataset written with base seed `seed`.
+pub fn sample_seed(seed: u64, i: usize) -> u64 {
+    seed.wrapping_mul(1_000_003).wrapping_add(i as u64)
+}
+
+/// One dataset frame: a scene of 3 to 9 fruits seen from a slightly swaying camera.
+pub fn sample(s: u64, k: &IntrinsicsConfig) -> Frame {
+    let mut rng = StdRng::seed_from_u64(s ^ 0xDA7A);
+    let scene = Scene::generate(s, rng.random_range(3..10));
+    // Small camera jitter: the vehicle sways.
+    let pose = camera_pose(
+        [
+            rng.random_range(-0.05..0.05),
+            rng.random_range(-0.05..0.05),
+            rng.random_range(-0.05..0.05),
+        ],
+        [
+            rng.random_range(-0.1..0.1),
+            rng.random_range(-0.1..0.1),
+            rng.random_range(-0.1..0.1),
+        ],
+    );
+    render(&scene, k, &pose)
+}
+
 /// Writes `n` frames under `out`, 80/10/10 train/val/test, calling `progress(done, n)`.
 pub fn write(
     out: &Path,
@@ -232,23 +257,7 @@ pub fn write(
     let yaml = "# AvoHarvest synthetic orchard (avoharvest-sitl dataset)\npath: .\ntrain: images/train\nval: images/val\ntest: images/test\nnames:\n  0: avocado\n";
     std::fs::write(out.join("data.yaml"), yaml)?;
     for i in 0..n {
-        let s = seed.wrapping_mul(1_000_003).wrapping_add(i as u64);
-        let mut rng = StdRng::seed_from_u64(s ^ 0xDA7A);
-        let scene = Scene::generate(s, rng.random_range(3..10));
-        // Small camera jitter: the vehicle sways.
-        let pose = camera_pose(
-            [
-                rng.random_range(-0.05..0.05),
-                rng.random_range(-0.05..0.05),
-                rng.random_range(-0.05..0.05),
-            ],
-            [
-                rng.random_range(-0.1..0.1),
-                rng.random_range(-0.1..0.1),
-                rng.random_range(-0.1..0.1),
-            ],
-        );
-        let frame = render(&scene, k, &pose);
+        let frame = sample(sample_seed(seed, i), k);
         let split = match i % 10 {
             8 => "val",
             9 => "test",

@@ -312,7 +312,8 @@ pub struct FruitTruth {
     pub center_cam_m: [f64; 3],
     /// Fruit axes in the camera frame as Z-Y-X Euler angles (roll, pitch, yaw; rad).
     pub euler_rad: [f64; 3],
-    /// Visible pixels over pixels it would cover unoccluded.
+    /// Visible pixels over the pixels it would cover unoccluded on an unbounded image: both
+    /// leaves and the image edge hide parts of a fruit.
     pub visible_fraction: f64,
     /// Box of the visible pixels `[x1, y1, x2, y2]`.
     pub bbox_px: [u32; 4],
@@ -337,7 +338,8 @@ pub struct Frame {
     pub truth: Vec<FruitTruth>,
 }
 
-/// One rendered image row: colour, depth, visible fruit tag, fruit tag ignoring occluders.
+/// One rendered image row: colour, depth, visible fruit tag, and the tag of every fruit each
+/// ray meets ignoring occluders (any order: only counted).
 struct Row {
     color: Vec<u8>,
     depth: Vec<u16>,
@@ -371,24 +373,21 @@ pub fn render(scene: &Scene, k: &IntrinsicsConfig, cam_to_world: &Isometry3<f64>
             for u in 0..w {
                 let d = ray(u as f64 + 0.5, v as f64 + 0.5);
                 let mut best: Option<(f64, Vector3<f64>, &Object)> = None;
-                // Which fruit (if any) this ray would hit with nothing in front: occlusion truth.
-                let mut first_fruit: Option<(f64, usize)> = None;
+                // Occlusion truth: every fruit this ray meets, as if nothing were in front of it
+                // (neither leaves nor other fruit).
                 for ob in &visible {
                     if !hit_sphere_bound(&o, &d, &ob.center, ob.radius) {
                         continue;
                     }
                     if let Some((t, n)) = hit_object(ob, &scene.fruits, &o, &d) {
                         if let Shape::Fruit(i) = ob.shape {
-                            if first_fruit.is_none_or(|f| t < f.0) {
-                                first_fruit = Some((t, i));
-                            }
+                            alone.push(i as u16 + 1);
                         }
                         if best.is_none_or(|b| t < b.0) {
                             best = Some((t, n, ob));
                         }
                     }
                 }
-                alone.push(first_fruit.map_or(0, |f| f.1 as u16 + 1));
                 let (rgb, z, id) = match best {
                     Some((t, n, ob)) => {
                         let lambert = (-n.dot(&scene.sun)).max(0.0);
@@ -431,7 +430,7 @@ pub fn render(scene: &Scene, k: &IntrinsicsConfig, cam_to_world: &Isometry3<f64>
         alone.extend(r.alone);
     }
     edge_dropouts(&mut depth_mm, w, h, scene.seed);
-    let truth = truth(scene, cam_to_world, &fruit_id, &alone, w);
+    let truth = truth(scene, k, cam_to_world, &fruit_id, &alone);
     Frame {
         width: k.width,
         height: k.height,
@@ -502,13 +501,66 @@ fn edge_dropouts(depth: &mut [u16], w: usize, h: usize, seed: u64) {
     }
 }
 
+/// Pixels of fruit `i`'s unoccluded silhouette that fall outside the image: the image edge
+/// hides them as a leaf would. Rays through the pixel grid extended past the image, cast at
+/// the fruit alone, over its bounding sphere's projection.
+fn outside_silhouette(
+    scene: &Scene,
+    k: &IntrinsicsConfig,
+    cam_to_world: &Isometry3<f64>,
+    i: usize,
+) -> usize {
+    let Some(ob) = scene
+        .objects
+        .iter()
+        .find(|ob| matches!(ob.shape, Shape::Fruit(j) if j == i))
+    else {
+        return 0;
+    };
+    let c = cam_to_world.inverse() * ob.center;
+    if c.z <= ob.radius {
+        return 0; // Around or behind the camera: not a fruit in view.
+    }
+    let o = Point3::from(cam_to_world.translation.vector);
+    let (w, h) = (f64::from(k.width), f64::from(k.height));
+    // Bounding sphere -> pixel box (generous: the sphere's nearest depth).
+    let zn = c.z - ob.radius;
+    let (ru, rv) = (k.fx * ob.radius / zn, k.fy * ob.radius / zn);
+    let (cu, cv) = (k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy);
+    let (u0, u1) = ((cu - ru * 1.5).floor(), (cu + ru * 1.5).ceil());
+    let (v0, v1) = ((cv - rv * 1.5).floor(), (cv + rv * 1.5).ceil());
+    if u0 >= 0.0 && v0 >= 0.0 && u1 <= w && v1 <= h {
+        return 0;
+    }
+    let mut n = 0;
+    let mut v = v0;
+    while v < v1 {
+        let mut u = u0;
+        while u < u1 {
+            if !(0.0..w).contains(&u) || !(0.0..h).contains(&v) {
+                let d = (cam_to_world.rotation
+                    * Vector3::new((u + 0.5 - k.cx) / k.fx, (v + 0.5 - k.cy) / k.fy, 1.0))
+                .normalize();
+                if hit_object(ob, &scene.fruits, &o, &d).is_some() {
+                    n += 1;
+                }
+            }
+            u += 1.0;
+        }
+        v += 1.0;
+    }
+    n
+}
+
 fn truth(
     scene: &Scene,
+    k: &IntrinsicsConfig,
     cam_to_world: &Isometry3<f64>,
     ids: &[u16],
     alone: &[u16],
-    w: usize,
 ) -> Vec<FruitTruth> {
+    // `alone` holds one entry per (pixel, fruit) hit, so a count is that fruit's silhouette.
+    let w = k.width as usize;
     let world_to_cam = cam_to_world.inverse();
     scene
         .fruits
@@ -516,6 +568,7 @@ fn truth(
         .filter_map(|f| {
             let tag = f.id as u16 + 1;
             let unoccluded = alone.iter().filter(|&&a| a == tag).count();
+            let unoccluded = unoccluded + outside_silhouette(scene, k, cam_to_world, f.id);
             let mut n = 0;
             let (mut x1, mut y1, mut x2, mut y2) = (u32::MAX, u32::MAX, 0, 0);
             for (i, _) in ids.iter().enumerate().filter(|(_, &id)| id == tag) {

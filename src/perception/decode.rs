@@ -5,12 +5,14 @@
 //! - `output1` is `[1, 32, mh, mw]`: the mask prototypes.
 //!
 //! Candidates below the confidence threshold go, then class-aware greedy NMS (IoU 0.7 by
-//! default, at most 300 kept); a mask is `sigmoid(coefficients . prototypes)`, cropped to its
-//! box and taken above 0.5, sampled here directly at every source-image pixel through the
-//! letterbox (bilinear on the prototypes). Any class count and input size work: they are read
-//! from the tensor shapes. Pure.
+//! default, at most 300 kept). A mask follows Ultralytics' default (`retina_masks=False`)
+//! step by step, so that it is the mask Ultralytics would give: `coefficients . prototypes`
+//! at prototype resolution, zeroed outside the box (scaled to the prototypes, whole cells),
+//! bilinearly upsampled to the network input and taken above 0; then the letterbox padding is
+//! cut off and the rest resized bilinearly to the source image and taken above 0.5. Any class
+//! count and input size work: they are read from the tensor shapes. Pure.
 
-use super::letterbox::Letterbox;
+use super::letterbox::{linear_taps, Letterbox};
 
 /// Post-processing settings (Ultralytics' predict defaults).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,6 +49,8 @@ pub struct Detection {
     pub class: usize,
     /// Box `[x1, y1, x2, y2]` in source pixels, clipped to the image.
     pub bbox: [f32; 4],
+    /// The same box in network-input pixels, as the network gave it (the mask is cut to it).
+    pub bbox_input: [f32; 4],
     /// The 32 mask coefficients.
     pub coefficients: Vec<f32>,
 }
@@ -110,6 +114,7 @@ pub fn detections(
             score,
             class,
             bbox,
+            bbox_input: [cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0],
             coefficients: (0..32).map(|k| at(4 + nc + k, i)).collect(),
         });
     }
@@ -152,45 +157,93 @@ pub fn mask(
         )));
     }
     // Mask logits on the prototype grid.
+    let (iw, ih) = (lb.dst.0 as usize, lb.dst.1 as usize);
+    let (sw, sh) = (lb.src.0 as usize, lb.src.1 as usize);
+    // The box at prototype resolution; a cell (x, y) is kept when x1 <= x < x2, y1 <= y < y2.
+    let (rx, ry) = (mw as f32 / iw as f32, mh as f32 / ih as f32);
+    let [bx1, by1, bx2, by2] = det.bbox_input;
+    let keep = |x: usize, y: usize| {
+        let (x, y) = (x as f32, y as f32);
+        x >= bx1 * rx && x < bx2 * rx && y >= by1 * ry && y < by2 * ry
+    };
+    // Logits of the cropped cells only, with a one-cell margin for the upsampling.
+    let cell = |v: f32, r: f32, n: usize| ((v * r).max(0.0) as usize).min(n);
+    let (cx0, cx1) = (
+        cell(bx1, rx, mw).saturating_sub(1),
+        (cell(bx2, rx, mw) + 1).min(mw),
+    );
+    let (cy0, cy1) = (
+        cell(by1, ry, mh).saturating_sub(1),
+        (cell(by2, ry, mh) + 1).min(mh),
+    );
     let mut logit = vec![0f32; mh * mw];
-    for (c, &coef) in det.coefficients.iter().enumerate() {
-        if coef == 0.0 {
-            continue;
-        }
-        for (l, p) in logit
-            .iter_mut()
-            .zip(&protos[c * mh * mw..(c + 1) * mh * mw])
-        {
-            *l += coef * p;
+    for y in cy0..cy1 {
+        for x in (cx0..cx1).filter(|&x| keep(x, y)) {
+            logit[y * mw + x] = det
+                .coefficients
+                .iter()
+                .enumerate()
+                .map(|(c, coef)| coef * protos[(c * mh + y) * mw + x])
+                .sum();
         }
     }
-    let (sw, sh) = (lb.src.0 as usize, lb.src.1 as usize);
-    let (sx, sy) = (
-        mw as f64 / f64::from(lb.dst.0),
-        mh as f64 / f64::from(lb.dst.1),
-    );
+    // Upsampled to the input and thresholded, over the input pixels the cells can reach.
+    let (ux, uy) = (mw as f64 / iw as f64, mh as f64 / ih as f64);
+    let span = |c0: usize, c1: usize, r: f64, n: usize| {
+        let lo = ((c0 as f64 - 1.0) / r).floor().max(0.0) as usize;
+        let hi = (((c1 as f64 + 1.0) / r).ceil() as usize).min(n);
+        (lo, hi)
+    };
+    let (ix0, ix1) = span(cx0, cx1, ux, iw);
+    let (iy0, iy1) = span(cy0, cy1, uy, ih);
+    let xt: Vec<_> = (ix0..ix1).map(|x| linear_taps(x, ux, mw)).collect();
+    let (rw, rh) = (ix1 - ix0, iy1 - iy0);
+    let mut input_mask = vec![false; rw * rh];
+    for y in iy0..iy1 {
+        let (y0, y1, wy) = linear_taps(y, uy, mh);
+        for (i, &(x0, x1, wx)) in xt.iter().enumerate() {
+            let g = |x: usize, y: usize| f64::from(logit[y * mw + x]);
+            let l = (g(x0, y0) * (1.0 - wx) + g(x1, y0) * wx) * (1.0 - wy)
+                + (g(x0, y1) * (1.0 - wx) + g(x1, y1) * wx) * wy;
+            input_mask[(y - iy0) * rw + i] = l > 0.0;
+        }
+    }
+    let m_at = |x: usize, y: usize| {
+        if (ix0..ix1).contains(&x) && (iy0..iy1).contains(&y) {
+            f64::from(u8::from(input_mask[(y - iy0) * rw + x - ix0]))
+        } else {
+            0.0
+        }
+    };
+    // Ultralytics' scale_image: keep input rows/cols int(pad) .. int(size - pad), resize that
+    // to the source size (OpenCV bilinear), threshold at 0.5.
+    let pad_w = (iw as f64 - sw as f64 * lb.gain) / 2.0;
+    let pad_h = (ih as f64 - sh as f64 * lb.gain) / 2.0;
+    let (left, top) = (pad_w as usize, pad_h as usize);
+    let (right, bottom) = ((iw as f64 - pad_w) as usize, (ih as f64 - pad_h) as usize);
+    let (kw, kh) = (right - left, bottom - top);
+    let (fx, fy) = (kw as f64 / sw as f64, kh as f64 / sh as f64);
     let mut out = vec![false; sw * sh];
-    let [x1, y1, x2, y2] = det.bbox.map(f64::from);
-    for v in (y1.floor().max(0.0) as usize)..(y2.ceil() as usize).min(sh) {
-        for u in (x1.floor().max(0.0) as usize)..(x2.ceil() as usize).min(sw) {
-            let (cu, cv) = (u as f64 + 0.5, v as f64 + 0.5);
-            if cu < x1 || cu > x2 || cv < y1 || cv > y2 {
-                continue;
-            }
-            let (ix, iy) = lb.to_input(cu, cv);
-            // Bilinear on prototype cell centres, clamped at the edges.
-            let (px, py) = (
-                (ix * sx - 0.5).clamp(0.0, (mw - 1) as f64),
-                (iy * sy - 0.5).clamp(0.0, (mh - 1) as f64),
-            );
-            let (x0, y0) = (px.floor() as usize, py.floor() as usize);
-            let (x1i, y1i) = ((x0 + 1).min(mw - 1), (y0 + 1).min(mh - 1));
-            let (fx, fy) = ((px - x0 as f64) as f32, (py - y0 as f64) as f32);
-            let g = |x: usize, y: usize| logit[y * mw + x];
-            let l = (g(x0, y0) * (1.0 - fx) + g(x1i, y0) * fx) * (1.0 - fy)
-                + (g(x0, y1i) * (1.0 - fx) + g(x1i, y1i) * fx) * fy;
-            // sigmoid(l) > 0.5  <=>  l > 0
-            out[v * sw + u] = l > 0.0;
+    // Source pixels whose taps can touch the computed input region.
+    let back = |i: usize, pad: usize, f: f64, n: usize| {
+        (((i as f64 - pad as f64) / f).max(0.0) as usize).min(n)
+    };
+    let (u0, u1) = (
+        back(ix0, left, fx, sw).saturating_sub(2),
+        (back(ix1, left, fx, sw) + 2).min(sw),
+    );
+    let (v0, v1) = (
+        back(iy0, top, fy, sh).saturating_sub(2),
+        (back(iy1, top, fy, sh) + 2).min(sh),
+    );
+    for v in v0..v1 {
+        let (y0, y1, wy) = linear_taps(v, fy, kh);
+        for u in u0..u1 {
+            let (x0, x1, wx) = linear_taps(u, fx, kw);
+            let g = |x: usize, y: usize| m_at(x + left, y + top);
+            let val = (g(x0, y0) * (1.0 - wx) + g(x1, y0) * wx) * (1.0 - wy)
+                + (g(x0, y1) * (1.0 - wx) + g(x1, y1) * wx) * wy;
+            out[v * sw + u] = val > 0.5;
         }
     }
     Ok(out)
@@ -258,6 +311,7 @@ mod tests {
             score: 0.9,
             class: 0,
             bbox: [100.0, 40.0, 280.0, 300.0],
+            bbox_input: [50.0, 60.0, 140.0, 190.0],
             coefficients,
         };
         let m = mask(&det, &[1, 32, mh, mw], &protos, &lb).unwrap();
@@ -292,6 +346,7 @@ mod tests {
             score: 1.0,
             class: 0,
             bbox: [0.0; 4],
+            bbox_input: [0.0; 4],
             coefficients: vec![0.0; 32],
         };
         assert!(mask(&det, &[1, 16, 4, 4], &[0.0; 256], &lb).is_err());

@@ -6,6 +6,17 @@
 /// Pad value Ultralytics fills the letterbox border with.
 pub const PAD_VALUE: u8 = 114;
 
+/// The two source samples and the weight of the second for output sample `d` of a bilinear
+/// resize by `scale` (source size / output size) from `n` samples, as OpenCV's INTER_LINEAR
+/// and PyTorch's `interpolate(bilinear, align_corners=False)` both compute it:
+/// `src = (d + 0.5) * scale - 0.5`, clamped to the edge samples.
+pub(crate) fn linear_taps(d: usize, scale: f64, n: usize) -> (usize, usize, f64) {
+    let s = ((d as f64 + 0.5) * scale - 0.5).max(0.0);
+    let i0 = (s.floor() as usize).min(n - 1);
+    let i1 = (i0 + 1).min(n - 1);
+    (i0, i1, (s - i0 as f64).clamp(0.0, 1.0))
+}
+
 /// How an image maps into the square (or rectangular) network input.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Letterbox {
@@ -73,17 +84,10 @@ impl Letterbox {
         let (px, py) = (self.pad.0 as usize, self.pad.1 as usize);
         let plane = dw * dh;
         let mut out = vec![f32::from(PAD_VALUE) / 255.0; 3 * plane];
-        // OpenCV's mapping: src = (dst + 0.5) * (src_size / dst_size) - 0.5, clamped.
         let (fx, fy) = (sw as f64 / iw as f64, sh as f64 / ih as f64);
-        let taps = |d: usize, f: f64, n: usize| {
-            let s = ((d as f64 + 0.5) * f - 0.5).max(0.0);
-            let i0 = (s.floor() as usize).min(n - 1);
-            let i1 = (i0 + 1).min(n - 1);
-            (i0, i1, (s - i0 as f64).clamp(0.0, 1.0))
-        };
-        let xs: Vec<(usize, usize, f64)> = (0..iw).map(|x| taps(x, fx, sw)).collect();
+        let xs: Vec<(usize, usize, f64)> = (0..iw).map(|x| linear_taps(x, fx, sw)).collect();
         for y in 0..ih {
-            let (y0, y1, wy) = taps(y, fy, sh);
+            let (y0, y1, wy) = linear_taps(y, fy, sh);
             for (x, &(x0, x1, wx)) in xs.iter().enumerate() {
                 for c in 0..3 {
                     let p = |xx: usize, yy: usize| f64::from(rgb[(yy * sw + xx) * 3 + c]);

@@ -1,10 +1,14 @@
-//! Perception: from a colour image, its aligned depth and the detector's instance masks to
-//! fruit poses. Here so far: the detector's pre- and post-processing (Ultralytics letterbox,
-//! YOLOv8-seg output decoding with NMS and prototype masks) and the pose stage (the paper's
-//! point-cloud pipeline, with a visible-surface correction), and the camera sources (frame
-//! protocol, stream and recorded-frames replay). The ONNX runtime (tract) comes next.
+//! Perception: from a colour image and its aligned depth to fruit poses. The detector
+//! (`tract-onnx` running an Ultralytics YOLOv8-seg export) with its pre- and post-processing
+//! (letterbox, output decoding with NMS and prototype masks), the pose stage (the paper's
+//! point-cloud pipeline, with a visible-surface correction), the located fruits in the arm
+//! frame, the overlay picture, and the camera sources (frame protocol, stream and replay).
 
 pub mod decode;
+pub mod detector;
+pub mod fruits;
 pub mod letterbox;
+pub mod overlay;
+pub mod pipeline;
 pub mod pose;
 pub mod source;

@@ -222,17 +222,29 @@ struct IntrinsicsFile {
     depth_scale_m: f64,
 }
 
-/// Reads one recorded frame directory.
+/// Reads one recorded frame directory (`color.png`, `depth.png`, `intrinsics.yaml`).
 pub fn load_frame_dir(dir: &Path) -> Result<RgbdFrame, SourceError> {
-    let what = dir.display().to_string();
-    let k_path = dir.join("intrinsics.yaml");
-    let text = std::fs::read_to_string(&k_path).map_err(|source| SourceError::Io {
-        what: k_path.display().to_string(),
+    load_frame_files(
+        &dir.join("color.png"),
+        &dir.join("depth.png"),
+        &dir.join("intrinsics.yaml"),
+    )
+}
+
+/// Reads a frame from a colour PNG, a 16-bit depth PNG aligned to it and its intrinsics file.
+pub fn load_frame_files(
+    color: &Path,
+    depth: &Path,
+    intrinsics: &Path,
+) -> Result<RgbdFrame, SourceError> {
+    let text = std::fs::read_to_string(intrinsics).map_err(|source| SourceError::Io {
+        what: intrinsics.display().to_string(),
         source,
     })?;
     let k: IntrinsicsFile = serde_yaml::from_str(&text)
-        .map_err(|e| fmt_err(&k_path.display().to_string(), e.to_string()))?;
-    load_images(&dir.join("color.png"), &dir.join("depth.png"), &k, &what)
+        .map_err(|e| fmt_err(&intrinsics.display().to_string(), e.to_string()))?;
+    let what = format!("{} + {}", color.display(), depth.display());
+    load_images(color, depth, &k, &what)
 }
 
 /// Reads a colour PNG, a 16-bit depth PNG and intrinsics into a frame, checking that sizes match.

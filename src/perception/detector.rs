@@ -1,0 +1,393 @@
+//! The YOLOv8-seg detector on `tract-onnx`: loads any Ultralytics YOLOv8-seg ONNX export
+//! (any class count; the input size is read from the model), optimizes it once, and runs the
+//! three stages apart so that the caller can time them: [`Detector::preprocess`] (letterbox),
+//! [`Detector::infer`] (the network), [`Detector::postprocess`] (boxes, NMS, masks).
+
+use std::path::{Path, PathBuf};
+
+use tract_linalg::multithread::{multithread_tract_scope, Executor};
+use tract_onnx::prelude::*;
+
+use super::decode::{self, DecodeSettings, Detection, LayoutError};
+use super::letterbox::Letterbox;
+
+/// Why the detector could not be built or run.
+#[derive(Debug, thiserror::Error)]
+pub enum DetectorError {
+    /// The model file could not be read.
+    #[error("{path}: cannot read the model: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The file is not an ONNX model tract can run, or not a YOLOv8-seg export.
+    #[error(
+        "{path}: not a usable YOLOv8-seg ONNX model: {message}. Export one with Ultralytics: \
+         `yolo export model=best.pt format=onnx imgsz=256,320` (see models/README.md)"
+    )]
+    Model {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        message: String,
+    },
+    /// The image does not match what the detector was asked to work on.
+    #[error("image is {got} bytes, expected {want} (RGB8 {w}x{h})")]
+    Image {
+        /// Bytes given.
+        got: usize,
+        /// Bytes expected.
+        want: usize,
+        /// Width (px).
+        w: u32,
+        /// Height (px).
+        h: u32,
+    },
+    /// The network failed while running.
+    #[error("inference failed: {0}")]
+    Run(String),
+    /// The outputs were not YOLOv8-seg outputs.
+    #[error(transparent)]
+    Layout(#[from] LayoutError),
+}
+
+type Plan = Arc<TypedSimplePlan>;
+
+/// The committed avocado model (`models/avocado-yolov8n-seg.onnx`, see `models/README.md`),
+/// built in so that the application runs wherever its binary is.
+pub const BUILTIN_MODEL: &[u8] = include_bytes!("../../models/avocado-yolov8n-seg.onnx");
+
+/// Name of the built-in model in messages.
+pub const BUILTIN_MODEL_NAME: &str = "built-in models/avocado-yolov8n-seg.onnx";
+
+/// A loaded, optimized YOLOv8-seg network.
+pub struct Detector {
+    plan: Plan,
+    /// Network input (width, height) in pixels.
+    input: (u32, u32),
+    /// Number of classes the model scores.
+    classes: usize,
+    /// Threads for the network's matrix products.
+    threads: usize,
+    executor: Executor,
+    /// Post-processing thresholds.
+    pub settings: DecodeSettings,
+}
+
+impl std::fmt::Debug for Detector {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Detector")
+            .field("input", &self.input)
+            .field("classes", &self.classes)
+            .field("threads", &self.threads)
+            .field("settings", &self.settings)
+            .finish()
+    }
+}
+
+/// A letterboxed input ready for [`Detector::infer`].
+#[derive(Debug)]
+pub struct Input {
+    /// The geometry that maps it back to the image.
+    pub letterbox: Letterbox,
+    tensor: Tensor,
+}
+
+/// The network's two raw outputs.
+#[derive(Debug)]
+pub struct RawOutput {
+    letterbox: Letterbox,
+    boxes: (Vec<usize>, Vec<f32>),
+    protos: (Vec<usize>, Vec<f32>),
+}
+
+/// One detected instance: its box and score, and its mask over the whole source image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Instance {
+    /// Box, score and class.
+    pub detection: Detection,
+    /// Row-major mask of the source image's size.
+    pub mask: Vec<bool>,
+}
+
+impl Instance {
+    /// Pixels in the mask.
+    pub fn mask_area(&self) -> usize {
+        self.mask.iter().filter(|&&m| m).count()
+    }
+}
+
+fn model_err(path: &Path, e: impl std::fmt::Display) -> DetectorError {
+    DetectorError::Model {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// The static `[1, 3, H, W]` input size of the model, when it has one.
+fn static_input(model: &InferenceModel) -> Option<(u32, u32)> {
+    let fact = model.input_fact(0).ok()?;
+    let shape = fact.shape.as_concrete_finite().ok()??;
+    match *shape {
+        [1, 3, h, w] => Some((u32::try_from(w).ok()?, u32::try_from(h).ok()?)),
+        _ => None,
+    }
+}
+
+/// Moves every single-axis softmax that is not over the innermost axis onto it, between two
+/// axis moves. tract runs such a softmax on a generic strided path: YOLOv8's box head
+/// (distribution focal loss, a softmax over 16 bins on axis 1 of `[1, 16, 4, anchors]`) took
+/// 38 of 68 ms at 256 x 320 that way; the two copies and the contiguous kernel take well under
+/// one. Done after optimization, which would otherwise fold the moves back into the softmax.
+fn softmax_on_last_axis(mut model: TypedModel) -> TractResult<TypedModel> {
+    use tract_onnx::tract_core::ops::change_axes::AxisOp;
+    use tract_onnx::tract_core::ops::nn::Softmax;
+    let targets: Vec<usize> = model
+        .nodes
+        .iter()
+        .filter(|n| n.op_as::<Softmax>().is_some())
+        .map(|n| n.id)
+        .collect();
+    for id in targets {
+        let node = &model.nodes[id];
+        let Some(sm) = node.op_as::<Softmax>() else {
+            continue;
+        };
+        let rank = model.outlet_fact(node.inputs[0])?.rank();
+        let [axis] = sm.axes.as_slice() else {
+            continue;
+        };
+        let axis = *axis;
+        if axis + 1 == rank {
+            continue;
+        }
+        let mut patch = TypedModelPatch::default();
+        let mut wire = patch.tap_model(&model, node.inputs[0])?;
+        wire = patch.wire_node(
+            format!("{}.to_last", node.name),
+            AxisOp::Move(axis, rank - 1),
+            &[wire],
+        )?[0];
+        let last = Softmax {
+            axes: tvec!(rank - 1),
+            ..sm.clone()
+        };
+        wire = patch.wire_node(format!("{}.last", node.name), last, &[wire])?[0];
+        wire = patch.wire_node(
+            format!("{}.back", node.name),
+            AxisOp::Move(rank - 1, axis),
+            &[wire],
+        )?[0];
+        patch.shunt_outside(&model, OutletId::new(id, 0), wire)?;
+        patch.apply(&mut model)?;
+    }
+    Ok(model)
+}
+
+impl Detector {
+    /// Loads and optimizes the model at `path`. A model exported with dynamic axes runs at
+    /// `fallback_input` (width, height), which must then be a multiple of 32.
+    pub fn load(
+        path: &Path,
+        fallback_input: (u32, u32),
+        settings: DecodeSettings,
+    ) -> Result<Self, DetectorError> {
+        let bytes = std::fs::read(path).map_err(|source| DetectorError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_bytes(&bytes, path, fallback_input, settings)
+    }
+
+    /// The built-in avocado model.
+    pub fn builtin(settings: DecodeSettings) -> Result<Self, DetectorError> {
+        Self::from_bytes(
+            BUILTIN_MODEL,
+            Path::new(BUILTIN_MODEL_NAME),
+            (640, 640),
+            settings,
+        )
+    }
+
+    /// As [`Detector::load`], from the file's bytes (`path` names it in messages).
+    pub fn from_bytes(
+        bytes: &[u8],
+        path: &Path,
+        fallback_input: (u32, u32),
+        settings: DecodeSettings,
+    ) -> Result<Self, DetectorError> {
+        let t0 = std::time::Instant::now();
+        let mut model = tract_onnx::onnx()
+            .model_for_read(&mut std::io::Cursor::new(bytes))
+            .map_err(|e| model_err(path, format!("{e:#}")))?;
+        if model.inputs.len() != 1 || model.outputs.len() != 2 {
+            return Err(model_err(
+                path,
+                format!(
+                    "{} inputs and {} outputs, expected 1 image input and 2 outputs \
+                     (boxes, mask prototypes)",
+                    model.inputs.len(),
+                    model.outputs.len()
+                ),
+            ));
+        }
+        let input = match static_input(&model) {
+            Some(i) => i,
+            None => {
+                let (w, h) = fallback_input;
+                if w == 0 || h == 0 || w % 32 != 0 || h % 32 != 0 {
+                    return Err(model_err(
+                        path,
+                        format!("dynamic input size and fallback {w}x{h} is not a multiple of 32"),
+                    ));
+                }
+                model
+                    .set_input_fact(0, f32::fact([1, 3, h as usize, w as usize]).into())
+                    .map_err(|e| model_err(path, format!("{e:#}")))?;
+                (w, h)
+            }
+        };
+        let parsed_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let plan = model
+            .into_optimized()
+            .and_then(softmax_on_last_axis)
+            .and_then(|m| m.into_runnable())
+            .map_err(|e| model_err(path, format!("{e:#}")))?;
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let mut det = Self {
+            plan,
+            input,
+            classes: 0,
+            threads: 1,
+            executor: Executor::SingleThread,
+            settings,
+        };
+        det.set_threads(threads);
+        // One run on a blank image proves the output layout now rather than mid-flight.
+        let raw = det
+            .preprocess(&vec![0; (input.0 * input.1 * 3) as usize], input)
+            .and_then(|i| det.infer(i))
+            .map_err(|e| model_err(path, e))?;
+        match raw.boxes.0.as_slice() {
+            [1, c, _] if *c > 36 => det.classes = c - 36,
+            s => {
+                return Err(model_err(
+                    path,
+                    format!("first output is {s:?}, expected [1, 4 + classes + 32, anchors]"),
+                ))
+            }
+        }
+        if !matches!(raw.protos.0.as_slice(), [1, 32, _, _]) {
+            return Err(model_err(
+                path,
+                format!(
+                    "second output is {:?}, expected [1, 32, h, w] mask prototypes",
+                    raw.protos.0
+                ),
+            ));
+        }
+        tracing::info!(
+            "detector: {} loaded ({}x{} input, {} classes) in {:.0} ms ({parsed_ms:.0} ms parsing)",
+            path.display(),
+            input.0,
+            input.1,
+            det.classes,
+            t0.elapsed().as_secs_f64() * 1e3
+        );
+        Ok(det)
+    }
+
+    /// Network input (width, height) in pixels.
+    pub fn input_size(&self) -> (u32, u32) {
+        self.input
+    }
+
+    /// Number of classes the model scores.
+    pub fn classes(&self) -> usize {
+        self.classes
+    }
+
+    /// Runs the network's matrix products on `n` threads (at least 1; the default is one per
+    /// core).
+    pub fn set_threads(&mut self, n: usize) {
+        let n = n.max(1);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .thread_name(|i| format!("detector-{i}"))
+            .build();
+        (self.threads, self.executor) = match pool {
+            _ if n == 1 => (1, Executor::SingleThread),
+            Ok(pool) => (n, Executor::MultiThread(std::sync::Arc::new(pool))),
+            Err(e) => {
+                tracing::warn!("detector: no {n}-thread pool ({e}); running on one thread");
+                (1, Executor::SingleThread)
+            }
+        };
+    }
+
+    /// Threads the network runs on.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Letterboxes an RGB8 image of `size` (width, height) into the network input.
+    pub fn preprocess(&self, rgb: &[u8], size: (u32, u32)) -> Result<Input, DetectorError> {
+        let want = size.0 as usize * size.1 as usize * 3;
+        if rgb.len() != want || size.0 == 0 || size.1 == 0 {
+            return Err(DetectorError::Image {
+                got: rgb.len(),
+                want,
+                w: size.0,
+                h: size.1,
+            });
+        }
+        let letterbox = Letterbox::new(size, self.input);
+        let data = letterbox.tensor(rgb);
+        let (w, h) = (self.input.0 as usize, self.input.1 as usize);
+        let tensor = Tensor::from_shape(&[1, 3, h, w], &data)
+            .map_err(|e| DetectorError::Run(format!("{e:#}")))?;
+        Ok(Input { letterbox, tensor })
+    }
+
+    /// Runs the network.
+    pub fn infer(&self, input: Input) -> Result<RawOutput, DetectorError> {
+        let out = multithread_tract_scope(self.executor.clone(), || {
+            self.plan.run(tvec!(input.tensor.into()))
+        })
+        .map_err(|e| DetectorError::Run(format!("{e:#}")))?;
+        let take = |i: usize| -> Result<(Vec<usize>, Vec<f32>), DetectorError> {
+            let t = out
+                .get(i)
+                .ok_or_else(|| DetectorError::Run(format!("output {i} missing")))?;
+            let v = t
+                .try_as_plain_ram()
+                .and_then(|p| p.as_slice::<f32>().map(<[f32]>::to_vec))
+                .map_err(|e| DetectorError::Run(format!("output {i}: {e:#}")))?;
+            Ok((t.shape().to_vec(), v))
+        };
+        Ok(RawOutput {
+            letterbox: input.letterbox,
+            boxes: take(0)?,
+            protos: take(1)?,
+        })
+    }
+
+    /// Boxes, NMS and one source-resolution mask per kept detection, best score first.
+    pub fn postprocess(&self, raw: &RawOutput) -> Result<Vec<Instance>, DetectorError> {
+        let dets = decode::detections(&raw.boxes.0, &raw.boxes.1, &raw.letterbox, &self.settings)?;
+        dets.into_iter()
+            .map(|d| {
+                let mask = decode::mask(&d, &raw.protos.0, &raw.protos.1, &raw.letterbox)?;
+                Ok(Instance { detection: d, mask })
+            })
+            .collect()
+    }
+
+    /// All three stages.
+    pub fn detect(&self, rgb: &[u8], size: (u32, u32)) -> Result<Vec<Instance>, DetectorError> {
+        let raw = self.infer(self.preprocess(rgb, size)?)?;
+        self.postprocess(&raw)
+    }
+}

@@ -1,0 +1,185 @@
+//! From detector instances and the aligned depth image to located fruits: a pose per mask in
+//! the camera frame, the same point in the arm frame, whether the arms could harvest it
+//! there, closest first (paper, Section III-B: the closest candidate is picked). Pure.
+
+use nalgebra::Point3;
+
+use super::detector::Instance;
+use super::pose::{estimate, FruitPose, PoseSettings, Roi};
+use crate::camera::Camera;
+use crate::workspace::WorkspaceMap;
+
+/// One located fruit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fruit {
+    /// Detector score.
+    pub score: f32,
+    /// Detector class.
+    pub class: usize,
+    /// Box `[x1, y1, x2, y2]` (px).
+    pub bbox_px: [f32; 4],
+    /// Mask pixels.
+    pub mask_area_px: usize,
+    /// Pose in the camera optical frame.
+    pub pose: FruitPose,
+    /// Centre in the arm base frame (m).
+    pub position_arm_m: Point3<f64>,
+    /// Inside the task-feasible workspace (both arms reach it, collision free).
+    pub feasible: bool,
+}
+
+/// What happened to each detection: a fruit, or why there is no pose for it.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Located {
+    /// Fruits, closest to the camera first.
+    pub fruits: Vec<Fruit>,
+    /// Detections without a pose (too few valid depth points), with the reason.
+    pub rejected: Vec<([f32; 4], String)>,
+}
+
+/// Integer pixel box `[x1, y1, x2, y2)` covering a float box.
+fn roi(b: &[f32; 4]) -> Roi {
+    Roi(Some([
+        b[0].floor().max(0.0) as u32,
+        b[1].floor().max(0.0) as u32,
+        b[2].ceil().max(0.0) as u32,
+        b[3].ceil().max(0.0) as u32,
+    ]))
+}
+
+/// Poses for every instance; `depth` is Z16 aligned to colour with `depth_scale` m per unit.
+pub fn locate(
+    instances: &[Instance],
+    depth: &[u16],
+    depth_scale: f64,
+    camera: &Camera,
+    workspace: &WorkspaceMap,
+    s: &PoseSettings,
+) -> Located {
+    let mut out = Located::default();
+    for inst in instances {
+        let d = &inst.detection;
+        match estimate(
+            &inst.mask,
+            depth,
+            depth_scale,
+            &camera.intrinsics,
+            roi(&d.bbox),
+            s,
+        ) {
+            Ok(pose) => {
+                let arm = camera.cam_to_arm * pose.center_m;
+                let feasible = workspace
+                    .query(&(arm * 1000.0))
+                    .is_some_and(|c| c.task_feasible());
+                out.fruits.push(Fruit {
+                    score: d.score,
+                    class: d.class,
+                    bbox_px: d.bbox,
+                    mask_area_px: inst.mask_area(),
+                    pose,
+                    position_arm_m: arm,
+                    feasible,
+                });
+            }
+            Err(e) => out.rejected.push((d.bbox, e.to_string())),
+        }
+    }
+    out.fruits.sort_by(|a, b| {
+        a.pose
+            .center_m
+            .coords
+            .norm()
+            .total_cmp(&b.pose.center_m.coords.norm())
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::perception::decode::Detection;
+    use crate::robot::Robot;
+
+    /// Draws a sphere (centre `c` in the camera frame, radius `r`) into `depth` (mm) and
+    /// returns its instance with an exact mask and box.
+    fn sphere(cam: &Camera, depth: &mut [u16], c: Point3<f64>, r: f64) -> Instance {
+        let k = &cam.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut mask = vec![false; w * h];
+        let mut b = [f32::MAX, f32::MAX, 0.0f32, 0.0f32];
+        for v in 0..h {
+            for u in 0..w {
+                let d = cam
+                    .deproject(u as f64 + 0.5, v as f64 + 0.5, 1.0)
+                    .coords
+                    .normalize();
+                let tc = d.dot(&c.coords);
+                let disc = tc * tc - (c.coords.norm_squared() - r * r);
+                if disc < 0.0 {
+                    continue;
+                }
+                let z = (d * (tc - disc.sqrt())).z;
+                depth[v * w + u] = (z * 1000.0).round() as u16;
+                mask[v * w + u] = true;
+                b = [
+                    b[0].min(u as f32),
+                    b[1].min(v as f32),
+                    b[2].max(u as f32 + 1.0),
+                    b[3].max(v as f32 + 1.0),
+                ];
+            }
+        }
+        Instance {
+            detection: Detection {
+                score: 0.9,
+                class: 0,
+                bbox: b,
+                bbox_input: [0.0; 4],
+                coefficients: vec![0.0; 32],
+            },
+            mask,
+        }
+    }
+
+    #[test]
+    fn fruits_come_closest_first_in_the_arm_frame_with_feasibility() {
+        let cfg = Config::builtin().unwrap();
+        let robot = Robot::from_config(&cfg, "built-in").unwrap();
+        let ws = WorkspaceMap::build(&robot, 20.0);
+        let cam = Camera::new(&cfg.camera);
+        let k = cam.intrinsics;
+        let best_arm = ws.best_visible().unwrap() / 1000.0;
+        let best_cam = cam.cam_to_arm.inverse_transform_point(&best_arm);
+        let mut depth = vec![0u16; (k.width * k.height) as usize];
+        // Far fruit first in the list, so the sort has work to do.
+        let far = sphere(&cam, &mut depth, Point3::new(0.1, 0.0, 1.5), 0.045);
+        let near = sphere(&cam, &mut depth, best_cam, 0.045);
+        // A detection over a part of the image with no depth at all.
+        let mut empty = far.clone();
+        empty.mask = vec![false; depth.len()];
+        empty.mask[..2000].iter_mut().for_each(|m| *m = true);
+        empty.detection.bbox = [0.0, 0.0, 640.0, 4.0];
+        let out = locate(
+            &[far, near, empty],
+            &depth,
+            0.001,
+            &cam,
+            &ws,
+            &PoseSettings::default(),
+        );
+        assert_eq!(out.fruits.len(), 2);
+        assert_eq!(out.rejected.len(), 1, "{:?}", out.rejected);
+        let (a, b) = (&out.fruits[0], &out.fruits[1]);
+        assert!(a.pose.center_m.z < b.pose.center_m.z);
+        let err = (a.position_arm_m - best_arm).norm();
+        assert!(err < 0.01, "near fruit {err:.4} m from the truth");
+        assert!(
+            a.feasible,
+            "the deepest visible task-feasible point is feasible"
+        );
+        assert!(!b.feasible, "1.5 m ahead is out of reach");
+        assert!(a.mask_area_px > 1000);
+    }
+}

@@ -1,0 +1,97 @@
+//! The whole perception step for one frame: detector (letterbox, network, decode), then a
+//! pose per mask and its place in the arm's workspace, with each stage timed.
+
+use std::time::Instant;
+
+use super::detector::{Detector, DetectorError, Instance};
+use super::fruits::{locate, Located};
+use super::pose::PoseSettings;
+use super::source::RgbdFrame;
+use crate::camera::Camera;
+use crate::workspace::WorkspaceMap;
+
+/// Wall time of each stage (ms).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Timing {
+    /// Letterbox into the network input.
+    pub preprocess: f64,
+    /// The network.
+    pub inference: f64,
+    /// Boxes, NMS, masks.
+    pub postprocess: f64,
+    /// Poses of all detections.
+    pub pose: f64,
+    /// Frame in to poses out.
+    pub total: f64,
+}
+
+/// One frame's result.
+#[derive(Debug, Clone)]
+pub struct Perceived {
+    /// Detector instances (best score first), masks at the frame's size.
+    pub instances: Vec<Instance>,
+    /// Fruits closest first, and detections without a pose.
+    pub located: Located,
+    /// Stage times.
+    pub timing: Timing,
+}
+
+/// Detector, camera extrinsics and workspace: everything to turn frames into targets.
+#[derive(Debug)]
+pub struct Pipeline {
+    /// The network.
+    pub detector: Detector,
+    /// Camera extrinsics (and nominal intrinsics; each frame brings its own).
+    pub camera: Camera,
+    /// The task-feasible workspace.
+    pub workspace: WorkspaceMap,
+    /// Point-cloud settings.
+    pub pose: PoseSettings,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+impl Pipeline {
+    /// Runs every stage on `frame`.
+    pub fn run(&self, frame: &RgbdFrame) -> Result<Perceived, DetectorError> {
+        let k = frame.intrinsics;
+        let t0 = Instant::now();
+        let input = self
+            .detector
+            .preprocess(&frame.color, (k.width, k.height))?;
+        let preprocess = ms(t0);
+        let t = Instant::now();
+        let raw = self.detector.infer(input)?;
+        let inference = ms(t);
+        let t = Instant::now();
+        let instances = self.detector.postprocess(&raw)?;
+        let postprocess = ms(t);
+        let t = Instant::now();
+        let camera = Camera {
+            intrinsics: k,
+            ..self.camera.clone()
+        };
+        let located = locate(
+            &instances,
+            &frame.depth,
+            frame.depth_scale_m,
+            &camera,
+            &self.workspace,
+            &self.pose,
+        );
+        let pose = ms(t);
+        Ok(Perceived {
+            instances,
+            located,
+            timing: Timing {
+                preprocess,
+                inference,
+                postprocess,
+                pose,
+                total: ms(t0),
+            },
+        })
+    }
+}

@@ -1,0 +1,185 @@
+//! The tract detector on the committed model: agreement with Ultralytics' own predictions
+//! (fixtures written by `models/train.py` with Ultralytics around onnxruntime), and clear
+//! errors, never panics, for bad model files and frames.
+
+use std::path::{Path, PathBuf};
+
+use avoharvest::camera::Camera;
+use avoharvest::config::Config;
+use avoharvest::perception::decode::DecodeSettings;
+use avoharvest::perception::detector::{Detector, DetectorError, BUILTIN_MODEL};
+use avoharvest::perception::pipeline::Pipeline;
+use avoharvest::perception::pose::PoseSettings;
+use avoharvest::perception::source::RgbdFrame;
+use avoharvest::workspace::WorkspaceMap;
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/ultralytics")
+}
+
+fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+    let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let area = |r: &[f32; 4]| (r[2] - r[0]) * (r[3] - r[1]);
+    iw * ih / (area(a) + area(b) - iw * ih)
+}
+
+#[test]
+fn detections_agree_with_ultralytics_on_the_same_model_and_images() {
+    let det = Detector::builtin(DecodeSettings::default()).expect("built-in model loads");
+    assert_eq!(det.classes(), 1);
+    let mut checked = 0;
+    let mut names: Vec<PathBuf> = std::fs::read_dir(fixtures())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    names.sort();
+    assert!(names.len() >= 3, "fixtures missing: {names:?}");
+    for json in names {
+        let want: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let img = image::open(fixtures().join(want["image"].as_str().unwrap()))
+            .unwrap()
+            .to_rgb8();
+        let size = img.dimensions();
+        let got = det.detect(img.as_raw(), size).unwrap();
+        let want = want["detections"].as_array().unwrap();
+        assert_eq!(got.len(), want.len(), "{}: detection count", json.display());
+        for w in want {
+            let wb: [f32; 4] = serde_json::from_value(w["bbox_px"].clone()).unwrap();
+            let ws = w["score"].as_f64().unwrap() as f32;
+            let g = got
+                .iter()
+                .max_by(|a, b| iou(&a.detection.bbox, &wb).total_cmp(&iou(&b.detection.bbox, &wb)))
+                .unwrap();
+            let d = &g.detection;
+            let corner = d
+                .bbox
+                .iter()
+                .zip(&wb)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
+            assert!(
+                corner < 0.01,
+                "{}: box {:?} vs {wb:?}",
+                json.display(),
+                d.bbox
+            );
+            assert!(
+                (d.score - ws).abs() < 1e-4,
+                "{}: score {} vs {ws}",
+                json.display(),
+                d.score
+            );
+            let m = image::open(fixtures().join(w["mask_png"].as_str().unwrap()))
+                .unwrap()
+                .to_luma8();
+            let (mut inter, mut union) = (0usize, 0usize);
+            for (a, b) in g.mask.iter().zip(m.as_raw()) {
+                let b = *b > 127;
+                inter += usize::from(*a && b);
+                union += usize::from(*a || b);
+            }
+            let miou = inter as f64 / union.max(1) as f64;
+            eprintln!(
+                "{}: box corners within {corner:.4} px, score {:+.5}, mask IoU {miou:.4}",
+                json.display(),
+                d.score - ws
+            );
+            // The same steps as Ultralytics on the same network output: float rounding may
+            // flip a pixel on the edge, no more.
+            assert!(miou > 0.99, "{}: mask IoU {miou:.3}", json.display());
+            checked += 1;
+        }
+    }
+    assert!(checked >= 5, "only {checked} detections compared");
+}
+
+fn assert_model_error(bytes: &[u8], why: &str) {
+    match Detector::from_bytes(
+        bytes,
+        Path::new("bad.onnx"),
+        (320, 320),
+        DecodeSettings::default(),
+    ) {
+        Err(e @ DetectorError::Model { .. }) => {
+            let msg = e.to_string();
+            assert!(msg.contains("bad.onnx"), "{why}: {msg}");
+        }
+        other => panic!("{why}: expected a model error, got {other:?}"),
+    }
+}
+
+#[test]
+fn bad_model_files_are_refused_with_the_file_named() {
+    assert_model_error(b"", "empty file");
+    assert_model_error(b"this is not a protobuf at all \xff\xfe", "text");
+    assert_model_error(&BUILTIN_MODEL[..BUILTIN_MODEL.len() / 3], "truncated model");
+    let missing = Detector::load(
+        Path::new("/nonexistent/m.onnx"),
+        (320, 320),
+        DecodeSettings::default(),
+    );
+    let e = missing.expect_err("missing file");
+    assert!(matches!(e, DetectorError::Read { .. }), "{e}");
+    assert!(e.to_string().contains("/nonexistent/m.onnx"), "{e}");
+}
+
+#[test]
+fn an_image_of_the_wrong_size_is_an_error() {
+    let det = Detector::builtin(DecodeSettings::default()).unwrap();
+    let e = det
+        .detect(&[0u8; 100], (640, 480))
+        .expect_err("short buffer");
+    assert!(matches!(e, DetectorError::Image { got: 100, .. }), "{e}");
+    assert!(det.detect(&[], (0, 0)).is_err());
+}
+
+#[test]
+fn a_frame_without_valid_depth_gives_no_fruit() {
+    let cfg = Config::builtin().unwrap();
+    let k = cfg.camera.intrinsics;
+    // A real fixture image, so that there are detections, with every depth pixel missing.
+    let img = image::open(fixtures().join("00009.png")).unwrap().to_rgb8();
+    let frame = RgbdFrame {
+        intrinsics: k,
+        depth_scale_m: 0.001,
+        color: img.into_raw(),
+        depth: vec![0; (k.width * k.height) as usize],
+        capture_unix_us: 0,
+        seq: 0,
+    };
+    let robot = avoharvest::robot::Robot::from_config(&cfg, "built-in").unwrap();
+    let p = Pipeline {
+        detector: Detector::builtin(DecodeSettings::default()).unwrap(),
+        camera: Camera::new(&cfg.camera),
+        workspace: WorkspaceMap::build(&robot, 40.0),
+        pose: PoseSettings::default(),
+    };
+    let out = p.run(&frame).unwrap();
+    assert!(!out.instances.is_empty(), "the image has fruit in it");
+    assert!(out.located.fruits.is_empty());
+    assert_eq!(out.located.rejected.len(), out.instances.len());
+    assert!(
+        out.located.rejected[0].1.contains("valid depth"),
+        "{:?}",
+        out.located.rejected
+    );
+}
+
+#[test]
+fn any_class_count_and_a_dynamic_input_size_work() {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tiny-3class-dynamic.onnx");
+    let det = Detector::load(&path, (320, 256), DecodeSettings::default()).expect("loads");
+    assert_eq!(det.classes(), 3);
+    assert_eq!(det.input_size(), (320, 256));
+    let img = vec![90u8; 640 * 480 * 3];
+    let out = det.detect(&img, (640, 480)).expect("runs");
+    assert!(out
+        .iter()
+        .all(|i| i.detection.class < 3 && i.mask.len() == 640 * 480));
+    let e = Detector::load(&path, (300, 300), DecodeSettings::default()).expect_err("not /32");
+    assert!(e.to_string().contains("multiple of 32"), "{e}");
+}
