@@ -671,6 +671,23 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn the_image_edge_hides_part_of_a_fruit_as_a_leaf_would() {
+        let mut s = Scene::generate(1, 1);
+        s.objects.retain(|o| matches!(o.shape, Shape::Fruit(_)));
+        let c = s.fruits[0].center;
+        // Camera moved right until the fruit's centre projects onto the left image edge.
+        let tx = c.x + k().cx * c.z / k().fx;
+        let f = render(&s, &k(), &camera_pose([tx, 0.0, 0.0], [0.0; 3]));
+        let t = &f.truth[0];
+        assert!(
+            (0.35..0.65).contains(&t.visible_fraction),
+            "half the fruit is off the image: {}",
+            t.visible_fraction
+        );
+        assert_eq!(t.bbox_px[0], 0);
+    }
+
+    #[test]
     fn leaves_occlude_fruit_and_depth_noise_grows_with_distance() {
         let s = Scene::generate(9, 6);
         let f = render(&s, &k(), &Isometry3::identity());
