@@ -7,7 +7,7 @@ Ultralytics' bundled `yolov8n-seg.yaml`) on a dataset rendered by the simulator:
 
     cargo run --release -p avoharvest-sitl -- dataset --n 800 --seed 1 --out /tmp/avo800
     python3 -m venv /tmp/venv && /tmp/venv/bin/pip install -r models/requirements.txt
-    /tmp/venv/bin/python models/train.py --data /tmp/avo800 --epochs 30
+    /tmp/venv/bin/python models/train.py --data /tmp/avo800 --epochs 32
 
 It writes `models/avocado-yolov8n-seg.onnx` (exported at --export-size, height width), the test
 split's metrics to `models/metrics.json`, and Ultralytics' own predictions on a few test images
@@ -34,7 +34,7 @@ REPO = Path(__file__).resolve().parent.parent
 def parse_args():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", type=Path, required=True, help="folder written by `avoharvest-sitl dataset`")
-    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--epochs", type=int, default=32)
     p.add_argument("--imgsz", type=int, default=320, help="square training size (px)")
     p.add_argument("--export-size", type=int, nargs=2, default=[256, 320], metavar=("H", "W"),
                    help="ONNX input size; 640x480 frames letterbox into 320x240 inside 256x320")

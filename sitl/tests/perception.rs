@@ -150,10 +150,7 @@ fn the_whole_pipeline_on_frames_of_unseen_seeds() {
     assert!(relevant > 100, "{relevant} fruits");
     // Targets of the perception issue.
     assert!(recall >= 0.98, "recall {recall:.3}");
-    // The issue's target is 0.97; the committed model measures 0.965 here (its false
-    // positives are boxes of partly hidden fruit spanning the hidden part, scores 0.3-0.6).
-    // This guards what it reaches until a longer-trained model lands.
-    assert!(precision >= 0.95, "precision {precision:.3}");
+    assert!(precision >= 0.97, "precision {precision:.3}");
     assert!(
         med <= 10.0 && p95 <= 25.0,
         "median {med:.1} mm, p95 {p95:.1} mm"
