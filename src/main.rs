@@ -371,7 +371,7 @@ fn workspace(
 fn perceive(config: Option<PathBuf>, a: &PerceiveArgs) -> Result<()> {
     use avoharvest::perception::{
         decode::DecodeSettings, detector::Detector, overlay, pipeline::Pipeline,
-        pose::PoseSettings, source::load_frame_files,
+        source::load_frame_files,
     };
     for (name, v) in [("--conf", a.conf), ("--iou", a.iou)] {
         if !(v > 0.0 && v < 1.0) {
@@ -389,18 +389,10 @@ fn perceive(config: Option<PathBuf>, a: &PerceiveArgs) -> Result<()> {
         Some(p) => Detector::load(p, (640, 640), settings)?,
         None => Detector::builtin(settings)?,
     };
-    let pipeline = Pipeline {
-        detector,
-        camera: avoharvest::camera::Camera::new(&v.config.camera),
-        workspace: v.workspace,
-        pose: PoseSettings::default(),
-    };
+    let pipeline = Pipeline::new(detector, v);
     let out = pipeline.run(&frame)?;
     if let Some(path) = &a.overlay {
-        let camera = avoharvest::camera::Camera {
-            intrinsics: frame.intrinsics,
-            ..pipeline.camera.clone()
-        };
+        let camera = pipeline.camera_for(frame.intrinsics);
         overlay::draw(&frame.color, &camera, &out.instances, &out.located.fruits)?
             .save(path)
             .with_context(|| format!("writing {}", path.display()))?;

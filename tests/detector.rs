@@ -4,14 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use avoharvest::camera::Camera;
 use avoharvest::config::Config;
 use avoharvest::perception::decode::DecodeSettings;
 use avoharvest::perception::detector::{Detector, DetectorError, BUILTIN_MODEL};
 use avoharvest::perception::pipeline::Pipeline;
-use avoharvest::perception::pose::PoseSettings;
 use avoharvest::perception::source::RgbdFrame;
-use avoharvest::workspace::WorkspaceMap;
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/ultralytics")
@@ -150,13 +147,10 @@ fn a_frame_without_valid_depth_gives_no_fruit() {
         capture_unix_us: 0,
         seq: 0,
     };
-    let robot = avoharvest::robot::Robot::from_config(&cfg, "built-in").unwrap();
-    let p = Pipeline {
-        detector: Detector::builtin(DecodeSettings::default()).unwrap(),
-        camera: Camera::new(&cfg.camera),
-        workspace: WorkspaceMap::build(&robot, 40.0),
-        pose: PoseSettings::default(),
-    };
+    let p = Pipeline::new(
+        Detector::builtin(DecodeSettings::default()).unwrap(),
+        avoharvest::load_validated(None, Some(40.0)).unwrap(),
+    );
     let out = p.run(&frame).unwrap();
     assert!(!out.instances.is_empty(), "the image has fruit in it");
     assert!(out.located.fruits.is_empty());

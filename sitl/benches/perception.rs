@@ -3,7 +3,6 @@
 //! renderer), the whole frame-in-to-poses-out pipeline, and the renderer.
 //! Run: `cargo bench -p avoharvest-sitl --bench perception`.
 
-use avoharvest::camera::Camera;
 use avoharvest::config::Config;
 use avoharvest::perception::decode::DecodeSettings;
 use avoharvest::perception::detector::Detector;
@@ -83,13 +82,10 @@ fn detector(c: &mut Criterion) {
     c.bench_function(&format!("detector/postprocess_{n}_masks"), |b| {
         b.iter(|| det.postprocess(black_box(&raw)).expect("decode"))
     });
-    let robot = avoharvest::robot::Robot::from_config(&cfg, "built-in").expect("robot");
-    let p = Pipeline {
-        detector: det,
-        camera: Camera::new(&cfg.camera),
-        workspace: avoharvest::workspace::WorkspaceMap::build(&robot, 20.0),
-        pose: PoseSettings::default(),
-    };
+    let p = Pipeline::new(
+        det,
+        avoharvest::load_validated(None, Some(20.0)).expect("config"),
+    );
     let frame = RgbdFrame {
         intrinsics: k,
         depth_scale_m: 0.001,

@@ -532,24 +532,17 @@ fn outside_silhouette(
     if u0 >= 0.0 && v0 >= 0.0 && u1 <= w && v1 <= h {
         return 0;
     }
-    let mut n = 0;
-    let mut v = v0;
-    while v < v1 {
-        let mut u = u0;
-        while u < u1 {
-            if !(0.0..w).contains(&u) || !(0.0..h).contains(&v) {
-                let d = (cam_to_world.rotation
-                    * Vector3::new((u + 0.5 - k.cx) / k.fx, (v + 0.5 - k.cy) / k.fy, 1.0))
-                .normalize();
-                if hit_object(ob, &scene.fruits, &o, &d).is_some() {
-                    n += 1;
-                }
-            }
-            u += 1.0;
-        }
-        v += 1.0;
-    }
-    n
+    let outside = |u: f64, v: f64| !(0.0..w).contains(&u) || !(0.0..h).contains(&v);
+    let hits = |u: f64, v: f64| {
+        let d = (cam_to_world.rotation
+            * Vector3::new((u + 0.5 - k.cx) / k.fx, (v + 0.5 - k.cy) / k.fy, 1.0))
+        .normalize();
+        hit_object(ob, &scene.fruits, &o, &d).is_some()
+    };
+    (v0 as i64..v1 as i64)
+        .flat_map(|v| (u0 as i64..u1 as i64).map(move |u| (u as f64, v as f64)))
+        .filter(|&(u, v)| outside(u, v) && hits(u, v))
+        .count()
 }
 
 fn truth(

@@ -78,7 +78,6 @@ fn box_iou(a: &[f32; 4], t: &[u32; 4]) -> f32 {
 /// with its visible pixels' box.
 #[test]
 fn the_whole_pipeline_on_frames_of_unseen_seeds() {
-    use avoharvest::camera::Camera;
     use avoharvest::perception::decode::DecodeSettings;
     use avoharvest::perception::detector::Detector;
     use avoharvest::perception::pipeline::Pipeline;
@@ -87,13 +86,10 @@ fn the_whole_pipeline_on_frames_of_unseen_seeds() {
 
     let cfg = Config::builtin().unwrap();
     let k = cfg.camera.intrinsics;
-    let robot = avoharvest::robot::Robot::from_config(&cfg, "built-in").unwrap();
-    let p = Pipeline {
-        detector: Detector::builtin(DecodeSettings::default()).unwrap(),
-        camera: Camera::new(&cfg.camera),
-        workspace: avoharvest::workspace::WorkspaceMap::build(&robot, 40.0),
-        pose: PoseSettings::default(),
-    };
+    let p = Pipeline::new(
+        Detector::builtin(DecodeSettings::default()).unwrap(),
+        avoharvest::load_validated(None, Some(40.0)).unwrap(),
+    );
     // The committed model was trained on base seed 1; base seed 777 was never seen.
     let (mut relevant, mut found, mut dets, mut true_dets) = (0, 0, 0, 0);
     let mut err_mm = Vec::new();
@@ -120,20 +116,16 @@ fn the_whole_pipeline_on_frames_of_unseen_seeds() {
             .count();
         for t in f.truth.iter().filter(|t| t.visible_fraction > 0.5) {
             relevant += 1;
-            let best = out.instances.iter().max_by(|a, b| {
-                box_iou(&a.detection.bbox, &t.bbox_px)
-                    .total_cmp(&box_iou(&b.detection.bbox, &t.bbox_px))
+            let best = out.instances.iter().enumerate().max_by(|a, b| {
+                box_iou(&a.1.detection.bbox, &t.bbox_px)
+                    .total_cmp(&box_iou(&b.1.detection.bbox, &t.bbox_px))
             });
-            let Some(d) = best.filter(|d| box_iou(&d.detection.bbox, &t.bbox_px) >= 0.5) else {
+            let Some((i, _)) = best.filter(|d| box_iou(&d.1.detection.bbox, &t.bbox_px) >= 0.5)
+            else {
                 continue;
             };
             found += 1;
-            if let Some(fr) = out
-                .located
-                .fruits
-                .iter()
-                .find(|fr| fr.bbox_px == d.detection.bbox)
-            {
+            if let Some(fr) = out.located.fruits.iter().find(|fr| fr.instance == i) {
                 let c = nalgebra::Vector3::from(t.center_cam_m);
                 err_mm.push((fr.pose.center_m.coords - c).norm() * 1e3);
             }

@@ -312,13 +312,15 @@ impl Detector {
     /// Runs the network's matrix products on `n` threads (at least 1; the default is one per
     /// core).
     pub fn set_threads(&mut self, n: usize) {
-        let n = n.max(1);
+        if n <= 1 {
+            (self.threads, self.executor) = (1, Executor::SingleThread);
+            return;
+        }
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .thread_name(|i| format!("detector-{i}"))
             .build();
         (self.threads, self.executor) = match pool {
-            _ if n == 1 => (1, Executor::SingleThread),
             Ok(pool) => (n, Executor::MultiThread(std::sync::Arc::new(pool))),
             Err(e) => {
                 tracing::warn!("detector: no {n}-thread pool ({e}); running on one thread");

@@ -12,6 +12,8 @@ use crate::workspace::WorkspaceMap;
 /// One located fruit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fruit {
+    /// Index of its detector instance (box, mask) in the list given to [`locate`].
+    pub instance: usize,
     /// Detector score.
     pub score: f32,
     /// Detector class.
@@ -57,7 +59,7 @@ pub fn locate(
     s: &PoseSettings,
 ) -> Located {
     let mut out = Located::default();
-    for inst in instances {
+    for (i, inst) in instances.iter().enumerate() {
         let d = &inst.detection;
         match estimate(
             &inst.mask,
@@ -73,6 +75,7 @@ pub fn locate(
                     .query(&(arm * 1000.0))
                     .is_some_and(|c| c.task_feasible());
                 out.fruits.push(Fruit {
+                    instance: i,
                     score: d.score,
                     class: d.class,
                     bbox_px: d.bbox,
@@ -173,6 +176,11 @@ mod tests {
         assert_eq!(out.rejected.len(), 1, "{:?}", out.rejected);
         let (a, b) = (&out.fruits[0], &out.fruits[1]);
         assert!(a.pose.center_m.z < b.pose.center_m.z);
+        assert_eq!(
+            (a.instance, b.instance),
+            (1, 0),
+            "each fruit names its instance"
+        );
         let err = (a.position_arm_m - best_arm).norm();
         assert!(err < 0.01, "near fruit {err:.4} m from the truth");
         assert!(

@@ -21,7 +21,7 @@ const PALETTE: [(u8, u8, u8); 6] = [
 ];
 
 /// Draws `fruits` (closest first, numbered from 1) over `rgb` (the camera's image size);
-/// `instances` supplies the masks, matched to fruits by box.
+/// `instances` supplies the masks (each fruit names its instance).
 pub fn draw(
     rgb: &[u8],
     camera: &Camera,
@@ -38,7 +38,7 @@ pub fn draw(
     }
     for (n, f) in fruits.iter().enumerate() {
         let (r, g, b) = PALETTE[n % PALETTE.len()];
-        let Some(inst) = instances.iter().find(|i| i.detection.bbox == f.bbox_px) else {
+        let Some(inst) = instances.get(f.instance) else {
             continue;
         };
         for (px, _) in buf.chunks_exact_mut(3).zip(&inst.mask).filter(|(_, &m)| m) {
@@ -112,6 +112,7 @@ mod tests {
         };
         let c = Point3::new(0.0, 0.0, 0.5);
         let fruit = Fruit {
+            instance: 0,
             score: 0.9,
             class: 0,
             bbox_px: bbox,

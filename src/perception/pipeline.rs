@@ -8,7 +8,9 @@ use super::fruits::{locate, Located};
 use super::pose::PoseSettings;
 use super::source::RgbdFrame;
 use crate::camera::Camera;
+use crate::config::IntrinsicsConfig;
 use crate::workspace::WorkspaceMap;
+use crate::Validated;
 
 /// Wall time of each stage (ms).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -54,6 +56,25 @@ fn ms(t: Instant) -> f64 {
 }
 
 impl Pipeline {
+    /// The pipeline for a validated configuration: its camera and workspace, default
+    /// point-cloud settings.
+    pub fn new(detector: Detector, v: Validated) -> Self {
+        Self {
+            detector,
+            camera: Camera::new(&v.config.camera),
+            workspace: v.workspace,
+            pose: PoseSettings::default(),
+        }
+    }
+
+    /// The configured camera with a frame's own intrinsics.
+    pub fn camera_for(&self, k: IntrinsicsConfig) -> Camera {
+        Camera {
+            intrinsics: k,
+            ..self.camera.clone()
+        }
+    }
+
     /// Runs every stage on `frame`.
     pub fn run(&self, frame: &RgbdFrame) -> Result<Perceived, DetectorError> {
         let k = frame.intrinsics;
@@ -69,10 +90,7 @@ impl Pipeline {
         let instances = self.detector.postprocess(&raw)?;
         let postprocess = ms(t);
         let t = Instant::now();
-        let camera = Camera {
-            intrinsics: k,
-            ..self.camera.clone()
-        };
+        let camera = self.camera_for(k);
         let located = locate(
             &instances,
             &frame.depth,
