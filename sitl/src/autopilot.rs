@@ -89,6 +89,8 @@ pub struct MockState {
     pub pos: Vector3<f64>,
     /// True velocity (m/s).
     pub vel: Vector3<f64>,
+    /// True roll, pitch, yaw (rad; body FRD -> NED, Z-Y-X).
+    pub rpy_rad: [f64; 3],
     /// Battery (%).
     pub battery: f64,
     /// Position targets accepted so far.
@@ -658,6 +660,7 @@ impl Mock {
             armed: self.armed,
             pos: self.vehicle.pos,
             vel: self.vehicle.vel,
+            rpy_rad: [self.vehicle.roll, self.vehicle.pitch, self.vehicle.yaw],
             battery: self.battery,
             setpoints: self.setpoints,
             last_setpoint_s: self.last_setpoint,

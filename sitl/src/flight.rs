@@ -8,16 +8,18 @@
 use anyhow::{bail, Context, Result};
 use avoharvest::config::Config;
 use avoharvest::harvest::guard::HoverGuard;
+use avoharvest::link::driver::LinkHandle;
 use avoharvest::link::flavour::Flavour;
 use avoharvest::mission::reposition::{reposition, Reposition};
 use avoharvest::params::Params;
+use avoharvest::time::SharedClock;
 use avoharvest::tlog::TlogWriter;
 use nalgebra::Vector3;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 use tokio::time::{sleep, Instant};
 
-use crate::autopilot::{self, AutopilotConfig};
+use crate::autopilot::{self, AutopilotConfig, AutopilotHandle};
 
 /// What the flight should do.
 #[derive(Debug, Clone)]
@@ -62,10 +64,30 @@ async fn until(what: &str, secs: f64, mut f: impl FnMut() -> bool) -> Result<()>
     Ok(())
 }
 
-/// Flies the plan with the companion configured by `config` (its link section's address is
-/// replaced by the mock's). `say` receives one line per step.
-pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Result<FlightReport> {
-    let start = Instant::now();
+/// A mock autopilot, and the companion linked to it, hovering at take-off altitude in the
+/// companion's control.
+pub struct Airborne {
+    /// The mock autopilot.
+    pub mock: AutopilotHandle,
+    /// The companion's link.
+    pub link: LinkHandle,
+    /// Where the companion took control (local NED, m).
+    pub here: Vector3<f64>,
+}
+
+/// Starts a mock ArduCopter (wind `seed`, ground-station traffic to `gcs`), links the companion
+/// configured by `config` to it over TCP (its link section's address is replaced by the mock's;
+/// `tlog` logs it), sets GUIDED, arms, takes off to `altitude_m` and takes control there.
+/// `say` receives one line per step.
+pub async fn launch(
+    config: &Config,
+    clock: SharedClock,
+    altitude_m: f64,
+    seed: u64,
+    gcs: Option<&str>,
+    tlog: Option<&Path>,
+    say: &impl Fn(&str),
+) -> Result<Airborne> {
     let port = std::net::TcpListener::bind("127.0.0.1:0")?
         .local_addr()?
         .port();
@@ -73,8 +95,8 @@ pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Resu
         Flavour::ArduPilot,
         format!("tcpin:127.0.0.1:{port}").parse()?,
     );
-    ap.seed = plan.seed;
-    ap.gcs = plan.gcs.as_deref().map(str::parse).transpose()?;
+    ap.seed = seed;
+    ap.gcs = gcs.map(str::parse).transpose()?;
     let mock = autopilot::spawn(ap).await?;
     say(&format!(
         "mock ArduCopter listening on tcp 127.0.0.1:{port}"
@@ -82,8 +104,7 @@ pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Resu
 
     let mut link_cfg = config.link.clone();
     link_cfg.fc = format!("tcpout:127.0.0.1:{port}");
-    let tlog = plan.tlog.as_deref().map(TlogWriter::create).transpose()?;
-    let clock = avoharvest::time::system_clock();
+    let tlog = tlog.map(TlogWriter::create).transpose()?;
     let link = avoharvest::link::start(clock, &link_cfg, Params::defaults(), tlog, None).await?;
     until("the autopilot's heartbeat", 10.0, || link.status().link_up).await?;
     say("companion linked: HEARTBEAT from ArduPilot system 1, streams requested");
@@ -105,16 +126,11 @@ pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Resu
     let f = Flavour::ArduPilot;
     link.set_mode(f.offboard_mode()).await.context("GUIDED")?;
     link.arm().await.context("arming")?;
-    link.takeoff(plan.altitude_m as f32)
-        .await
-        .context("takeoff")?;
-    say(&format!(
-        "GUIDED, armed, taking off to {} m",
-        plan.altitude_m
-    ));
+    link.takeoff(altitude_m as f32).await.context("takeoff")?;
+    say(&format!("GUIDED, armed, taking off to {altitude_m} m"));
     until("take-off altitude", 30.0, || {
         link.latest_position()
-            .is_some_and(|p| p.ned_m.z < -(plan.altitude_m - 0.1))
+            .is_some_and(|p| p.ned_m.z < -(altitude_m - 0.1))
     })
     .await?;
     let here = link.latest_position().context("no position")?.ned_m;
@@ -125,6 +141,35 @@ pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Resu
         "companion in control at ({:.2}, {:.2}, {:.2}) m NED; arms stowed",
         here.x, here.y, here.z
     ));
+    Ok(Airborne { mock, link, here })
+}
+
+/// Gives control back, lands, waits for the disarm and shuts the link down.
+pub async fn land(air: &Airborne, say: &impl Fn(&str)) -> Result<()> {
+    air.link.release_control()?;
+    air.link.land().await.context("landing")?;
+    say("control released, LAND");
+    until("touchdown and disarm", 60.0, || !air.mock.state().armed).await?;
+    say("landed and disarmed");
+    air.link.shutdown().await;
+    Ok(())
+}
+
+/// Flies the plan with the companion configured by `config` (its link section's address is
+/// replaced by the mock's). `say` receives one line per step.
+pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Result<FlightReport> {
+    let start = Instant::now();
+    let air = launch(
+        config,
+        avoharvest::time::system_clock(),
+        plan.altitude_m,
+        plan.seed,
+        plan.gcs.as_deref(),
+        plan.tlog.as_deref(),
+        &say,
+    )
+    .await?;
+    let (link, here) = (&air.link, air.here);
 
     // Approach in bounded steps (AVO_STEP_MAX each); the arms stay stowed while translating.
     let goal = here + plan.tree_offset_m;
@@ -135,7 +180,7 @@ pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Resu
         if left.norm() < 0.05 || steps.len() >= 20 {
             break;
         }
-        let r = reposition(&link, left, 0.0, 20.0)
+        let r = reposition(link, left, 0.0, 20.0)
             .await
             .context("reposition")?;
         say(&format!(
@@ -179,13 +224,8 @@ pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Resu
     }
     say(&format!("hover done: max drift {:.3} m", worst));
 
-    link.release_control()?;
-    link.land().await.context("landing")?;
-    say("control released, LAND");
-    until("touchdown and disarm", 60.0, || !mock.state().armed).await?;
-    let setpoints = mock.state().setpoints;
-    say("landed and disarmed");
-    link.shutdown().await;
+    let setpoints = air.mock.state().setpoints;
+    land(&air, &say).await?;
     Ok(FlightReport {
         steps,
         max_hover_drift_m: worst,

@@ -5,6 +5,7 @@
 
 pub mod arms;
 pub mod autopilot;
+pub mod bench;
 pub mod camera;
 pub mod dataset;
 pub mod flight;

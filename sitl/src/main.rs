@@ -108,6 +108,37 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         latency_ms: u64,
     },
+    /// The harvest bench: per trial a seeded branch in front of the arms, the companion's
+    /// perception, planner and harvest sequence over emulated LX-16A servos, judged by the
+    /// arm and fruit physics.
+    Bench {
+        /// Companion configuration (YAML); the built-in config/default.yaml when omitted.
+        #[arg(long, value_name = "FILE")]
+        config: Option<std::path::PathBuf>,
+        /// Detector (a YOLOv8-seg ONNX export); the built-in one when omitted.
+        #[arg(long, value_name = "FILE")]
+        model: Option<std::path::PathBuf>,
+        /// Base seed of the scenes (and of the wind with --hover).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Number of trials.
+        #[arg(long, default_value_t = 20)]
+        trials: usize,
+        /// Avocados per scene.
+        #[arg(long, default_value_t = 4)]
+        fruits: usize,
+        /// Fly the vehicle on the mock autopilot in its wind instead of holding it still
+        /// (real time).
+        #[arg(long)]
+        hover: bool,
+        /// Turn the attitude and drift compensation off (re-planning the gripper from the
+        /// latest vehicle pose), to measure what it gives.
+        #[arg(long)]
+        no_compensation: bool,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// LX-16A bus servos on a pseudo-terminal, for `avoharvest servo --port` (prints the
     /// terminal's path; Ctrl-C stops them).
     Servos {
@@ -297,6 +328,86 @@ async fn main() -> Result<()> {
             }
             eprintln!("mock {flavour:?} autopilot: companion link {companion}; Ctrl-C stops it");
             ctrl_c.await?;
+            Ok(())
+        }
+        Command::Bench {
+            config,
+            model,
+            seed,
+            trials,
+            fruits,
+            hover,
+            no_compensation,
+            json,
+        } => {
+            if !(1..=100_000).contains(&trials) {
+                anyhow::bail!("--trials must be in 1..=100000 (got {trials})");
+            }
+            if !(1..=20).contains(&fruits) {
+                anyhow::bail!("--fruits must be in 1..=20 (got {fruits})");
+            }
+            let v = avoharvest::load_validated(config.as_deref(), None)?;
+            let settings = avoharvest::perception::decode::DecodeSettings::default();
+            let detector = match &model {
+                Some(p) => {
+                    avoharvest::perception::detector::Detector::load(p, (640, 640), settings)
+                        .with_context(|| format!("loading the detector {}", p.display()))?
+                }
+                None => avoharvest::perception::detector::Detector::builtin(settings)?,
+            };
+            let pipeline = avoharvest::perception::pipeline::Pipeline::new(detector, v.clone());
+            let mut sequence = avoharvest::harvest::sequence::SequenceConfig::default();
+            sequence.compensate = !no_compensation;
+            let cfg = avoharvest_sitl::bench::BenchConfig {
+                seed,
+                trials,
+                fruits,
+                planner: avoharvest::plan::PlannerConfig::default(),
+                sequence,
+            };
+            let t0 = std::time::Instant::now();
+            let mut done = 0;
+            let mut harvested = 0;
+            let progress = move |t: &avoharvest_sitl::bench::TrialReport| {
+                done += 1;
+                harvested += usize::from(t.harvested);
+                let staging = t
+                    .staging_error_mm
+                    .map(|e| format!(", staging {e:.1} mm"))
+                    .unwrap_or_default();
+                let cycle = t
+                    .cycle_s
+                    .map(|c| format!(", cycle {c:.1} s"))
+                    .unwrap_or_default();
+                eprintln!(
+                    "[{:6.1} s] trial {done}/{trials}: {}{staging}{cycle} ({harvested}/{done} harvested)",
+                    t0.elapsed().as_secs_f64(),
+                    t.result
+                );
+            };
+            let report = if hover {
+                let say = |m: &str| eprintln!("[{:6.1} s] {m}", t0.elapsed().as_secs_f64());
+                avoharvest_sitl::bench::hovering(v, pipeline, cfg, seed, say, progress).await?
+            } else {
+                avoharvest_sitl::bench::still(&v, &pipeline, &cfg, progress)?
+            };
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!(
+                    "{} trials ({}, compensation {}): {} harvested ({:.0} %), fixer held {:.0} %, mean cycle {:.2} s, staging error median {:.1} mm / p95 {:.1} mm, {} safety violations",
+                    report.trials,
+                    if report.hover { "hovering" } else { "held still" },
+                    if report.compensation { "on" } else { "off" },
+                    report.harvested,
+                    report.success_rate * 100.0,
+                    report.fixer_success_rate * 100.0,
+                    report.mean_cycle_s,
+                    report.staging_error_mm.median,
+                    report.staging_error_mm.p95,
+                    report.safety_violations
+                );
+            }
             Ok(())
         }
         Command::Servos { ids, echo, link } => {

@@ -13,6 +13,7 @@
 
 use avoharvest::io::Framing;
 use avoharvest::servo::codec::{self, Lx16aSplitter, Reply, Request};
+use avoharvest::servo::{ServoBus, ServoError, ServoPort};
 use avoharvest::time::{SharedClock, Timestamp};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -578,5 +579,36 @@ mod tests {
         let mut lone = ServoBank::new(&[9]);
         let out = send(&mut lone, codec::BROADCAST_ID, Request::IdRead, t(0));
         assert_eq!(Reply::decode(&out).unwrap(), (9, Reply::Id(9)));
+    }
+}
+
+/// The companion's bus with a read after every command that has no reply, for a simulated
+/// clock: the emulator answers in order, so when the read is back it has taken the command at
+/// the current simulated time, before the clock moves on. (On hardware time does not wait for
+/// anyone, and the plain bus is used.)
+#[derive(Debug)]
+pub struct SyncedBus(pub ServoBus);
+
+impl ServoPort for SyncedBus {
+    fn move_to(&mut self, id: u8, position: u16, time_ms: u16) -> Result<(), ServoError> {
+        self.0.move_to(id, position, time_ms)?;
+        self.0.position(id).map(|_| ())
+    }
+    fn position(&mut self, id: u8) -> Result<i16, ServoError> {
+        self.0.position(id)
+    }
+    fn voltage_mv(&mut self, id: u8) -> Result<u16, ServoError> {
+        self.0.voltage_mv(id)
+    }
+    fn temperature_c(&mut self, id: u8) -> Result<u8, ServoError> {
+        self.0.temperature_c(id)
+    }
+    fn torque(&mut self, id: u8, on: bool) -> Result<(), ServoError> {
+        self.0.torque(id, on)?;
+        self.0.position(id).map(|_| ())
+    }
+    fn stop(&mut self, id: u8) -> Result<(), ServoError> {
+        self.0.stop(id)?;
+        self.0.position(id).map(|_| ())
     }
 }

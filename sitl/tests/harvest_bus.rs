@@ -9,41 +9,12 @@ use avoharvest::model::robot::ArmId;
 use avoharvest::plan::{BimanualPlan, Planner, PlannerConfig};
 use avoharvest::servo::arms::{ArmActuator, ServoArms};
 use avoharvest::servo::map::ServoMap;
-use avoharvest::servo::{ServoBus, ServoError, ServoPort};
+use avoharvest::servo::ServoBus;
 use avoharvest::time::{Clock, SimClock, Timestamp};
-use avoharvest_sitl::servos::{serve, ServoHandle};
+use avoharvest_sitl::servos::{serve, ServoHandle, SyncedBus};
 use nalgebra::UnitQuaternion;
 use std::sync::Arc;
 use std::time::Duration;
-
-/// The bus, with a read after every command that has no reply: the emulator answers in
-/// order, so when the read is back it has taken the command at the current simulated time,
-/// before the test's clock moves on (on hardware, time does not wait for anyone).
-struct Synced(ServoBus);
-
-impl ServoPort for Synced {
-    fn move_to(&mut self, id: u8, position: u16, time_ms: u16) -> Result<(), ServoError> {
-        self.0.move_to(id, position, time_ms)?;
-        self.0.position(id).map(|_| ())
-    }
-    fn position(&mut self, id: u8) -> Result<i16, ServoError> {
-        self.0.position(id)
-    }
-    fn voltage_mv(&mut self, id: u8) -> Result<u16, ServoError> {
-        self.0.voltage_mv(id)
-    }
-    fn temperature_c(&mut self, id: u8) -> Result<u8, ServoError> {
-        self.0.temperature_c(id)
-    }
-    fn torque(&mut self, id: u8, on: bool) -> Result<(), ServoError> {
-        self.0.torque(id, on)?;
-        self.0.position(id).map(|_| ())
-    }
-    fn stop(&mut self, id: u8) -> Result<(), ServoError> {
-        self.0.stop(id)?;
-        self.0.position(id).map(|_| ())
-    }
-}
 
 /// The world around the arms in this test: a plan to hand out again, an abort after a given
 /// number of looks, and a clock that moves 10 ms a look.
@@ -77,7 +48,7 @@ fn harvest(abort_after: Option<usize>) -> (Outcome, Vec<(f64, f64)>) {
     let servos = ServoHandle::new(&map.all_ids(), Arc::new(clock.clone()));
     let pty = serve(servos.clone(), None).unwrap();
     let bus = ServoBus::open(&pty.path().display().to_string(), cfg.servos.baud).unwrap();
-    let mut arms = ServoArms::new(Synced(bus), map);
+    let mut arms = ServoArms::new(SyncedBus(bus), map);
     // The servos power up at their centres; the arms are put in their stowed pose first.
     let home = [
         v.robot.arm(ArmId::Gripper).home(),

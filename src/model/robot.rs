@@ -510,6 +510,14 @@ impl Robot {
         &self.arms[id.index()]
     }
 
+    /// Both arms' stowed poses, gripper then fixer (the planner's start when both are home).
+    pub fn homes(&self) -> [Joints; 2] {
+        [
+            self.arm(ArmId::Gripper).home(),
+            self.arm(ArmId::Fixer).home(),
+        ]
+    }
+
     /// Name of the chassis shape arm `id` touches at `q`, if any.
     pub fn chassis_hit(&self, id: ArmId, q: &[f64]) -> Option<&str> {
         self.collision

@@ -190,6 +190,20 @@ impl WorkspaceMap {
         Some(self.center(i % nx, (i / nx) % ny, i / (nx * ny)))
     }
 
+    /// Centres (mm) of the task-feasible voxels the camera sees that lie at least
+    /// `min_depth_mm` inside the set: where a fruit can be brought and harvested with margin.
+    pub fn visible_task_points(&self, min_depth_mm: f64) -> Vec<Point3<f64>> {
+        let want = flags::TASK | flags::VISIBLE;
+        let (nx, ny) = (self.dims[0], self.dims[1]);
+        self.cells
+            .iter()
+            .zip(&self.depth)
+            .enumerate()
+            .filter(|(_, (c, d))| *c & want == want && f64::from(**d) >= min_depth_mm)
+            .map(|(i, _)| self.center(i % nx, (i / nx) % ny, i / (nx * ny)))
+            .collect()
+    }
+
     fn litres(&self, mask: u8) -> f64 {
         let n = self.cells.iter().filter(|c| *c & mask == mask).count();
         n as f64 * self.res.powi(3) * 1e-6

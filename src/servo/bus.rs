@@ -225,6 +225,29 @@ pub trait ServoPort {
     }
 }
 
+/// A boxed port is a port: a caller that picks its port at run time (the simulator's bench:
+/// a synced bus on a simulated clock, the plain one in real time) holds a `Box<dyn ServoPort>`.
+impl<P: ServoPort + ?Sized> ServoPort for Box<P> {
+    fn move_to(&mut self, id: u8, position: u16, time_ms: u16) -> Result<(), ServoError> {
+        (**self).move_to(id, position, time_ms)
+    }
+    fn position(&mut self, id: u8) -> Result<i16, ServoError> {
+        (**self).position(id)
+    }
+    fn voltage_mv(&mut self, id: u8) -> Result<u16, ServoError> {
+        (**self).voltage_mv(id)
+    }
+    fn temperature_c(&mut self, id: u8) -> Result<u8, ServoError> {
+        (**self).temperature_c(id)
+    }
+    fn torque(&mut self, id: u8, on: bool) -> Result<(), ServoError> {
+        (**self).torque(id, on)
+    }
+    fn stop(&mut self, id: u8) -> Result<(), ServoError> {
+        (**self).stop(id)
+    }
+}
+
 /// The servo bus on a serial port (a pseudo-terminal works the same): the one owner of the
 /// port, blocking, for a dedicated thread.
 #[derive(Debug)]

@@ -356,13 +356,24 @@ impl ServoMap {
 
     /// The joint angle (degrees) that servo `id`'s reading `units` means.
     pub fn angle_deg(&self, joint: Joint, id: u8, units: i16) -> Result<f64, MapError> {
+        self.angle_from_servo_deg(joint, id, codec::units_to_deg(units))
+    }
+
+    /// The joint angle (degrees) of servo `id` standing at `servo_deg` from its centre (not
+    /// rounded to whole units: what a simulator knows of its servos).
+    pub fn angle_from_servo_deg(
+        &self,
+        joint: Joint,
+        id: u8,
+        servo_deg: f64,
+    ) -> Result<f64, MapError> {
         let s = self
             .joint(joint)?
             .servos
             .iter()
             .find(|s| s.id == id)
             .ok_or(MapError::NotThisJoint { joint, id })?;
-        let d = codec::units_to_deg(units) - s.offset_deg;
+        let d = servo_deg - s.offset_deg;
         Ok(if s.reversed { -d } else { d })
     }
 

@@ -200,6 +200,10 @@ pub struct HandClosing {
     pub axial_mm: f64,
     /// Its component across the hand's axis (mm).
     pub lateral_mm: f64,
+    /// The room the fruit's silhouette leaves in the opening with the hand centred on it,
+    /// about this closing's axis ([`HangingFruit::lateral_slack_mm`]; mm, infinite with no
+    /// fruit left): how much lateral error this fruit forgave.
+    pub slack_mm: f64,
     /// Whether the fruit was captured.
     pub captured: bool,
 }
@@ -496,6 +500,7 @@ impl HarvestPhysics {
                 error_mm: f64::INFINITY,
                 axial_mm: f64::INFINITY,
                 lateral_mm: f64::INFINITY,
+                slack_mm: f64::INFINITY,
                 captured: false,
             });
             return;
@@ -514,6 +519,7 @@ impl HarvestPhysics {
             error_mm: d * 1000.0,
             axial_mm: axial,
             lateral_mm: lateral.norm(),
+            slack_mm: body.fruit.lateral_slack_mm(&axis),
             captured,
         });
         if captured {

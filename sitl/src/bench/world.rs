@@ -1,0 +1,304 @@
+//! The bench's world: where the tree stands, the vehicle (held still or hovering on the mock
+//! autopilot), the emulated servos as the physics sees them, and the [`Surroundings`] the
+//! companion's harvest runner asks.
+
+use anyhow::{Context, Result};
+use avoharvest::estimate::state::VehiclePose;
+use avoharvest::harvest::guard::HoverGuard;
+use avoharvest::harvest::runner::Surroundings;
+use avoharvest::link::driver::LinkHandle;
+use avoharvest::model::camera::Camera;
+use avoharvest::model::frames::Mounting;
+use avoharvest::model::robot::{Joints, Robot};
+use avoharvest::plan::{BimanualPlan, Planner};
+use avoharvest::servo::map::{Joint, ServoMap};
+use avoharvest::time::{SharedClock, SimClock, Timestamp};
+use nalgebra::{Isometry3, IsometryMatrix3, Point3, Translation3, UnitQuaternion, Vector3};
+use std::time::Duration;
+
+use crate::arms::{tree_to_ned, ArmsState, HarvestPhysics, StepInput};
+use crate::autopilot::AutopilotHandle;
+use crate::orchard::Scene;
+use crate::servos::ServoHandle;
+
+/// How often the runner looks at the sequence, and the physics is stepped (s).
+pub const LOOK_S: f64 = 0.01;
+
+/// The vehicle the arms ride on.
+pub enum Vehicle {
+    /// Held still at a pose (the paper's static-UAV experiments); time is simulated and moves
+    /// only when the runner paces.
+    Still {
+        /// The pose, known exactly to the companion.
+        pose: VehiclePose,
+        /// The simulated clock everything runs on.
+        clock: SimClock,
+    },
+    /// Hovering on the mock autopilot in its wind, in real time: the truth comes from the
+    /// mock, the companion's estimate from its own link.
+    Hovering {
+        /// The mock autopilot (truth).
+        mock: AutopilotHandle,
+        /// The companion's link (estimate, safety state).
+        link: LinkHandle,
+        /// Where the companion holds the vehicle (NED, m).
+        hold_ned_m: Vector3<f64>,
+    },
+}
+
+impl Vehicle {
+    /// The clock everything on this vehicle runs on.
+    pub fn clock(&self) -> SharedClock {
+        match self {
+            Vehicle::Still { clock, .. } => std::sync::Arc::new(clock.clone()),
+            Vehicle::Hovering { link, .. } => link.clock().clone(),
+        }
+    }
+
+    /// The true pose and velocity now.
+    pub fn truth(&self) -> (VehiclePose, Vector3<f64>) {
+        match self {
+            Vehicle::Still { pose, .. } => (*pose, Vector3::zeros()),
+            Vehicle::Hovering { mock, .. } => {
+                let s = mock.state();
+                let [r, p, y] = s.rpy_rad;
+                let pose = VehiclePose {
+                    attitude: UnitQuaternion::from_euler_angles(r, p, y),
+                    ned_m: s.pos,
+                };
+                (pose, s.vel)
+            }
+        }
+    }
+
+    /// What the companion believes the pose was at `t`.
+    pub fn estimate_at(&self, t: Timestamp) -> Result<VehiclePose> {
+        match self {
+            Vehicle::Still { pose, .. } => Ok(*pose),
+            Vehicle::Hovering { link, .. } => link
+                .pose_at(t)
+                .with_context(|| format!("vehicle pose at {t:?}")),
+        }
+    }
+
+    /// The pose the tree is placed against: where the vehicle is meant to be, level, at its
+    /// heading.
+    pub fn nominal(&self) -> Result<VehiclePose> {
+        match self {
+            Vehicle::Still { pose, .. } => Ok(*pose),
+            Vehicle::Hovering {
+                link, hold_ned_m, ..
+            } => {
+                let est = link.pose_at(link.now())?;
+                let (_, _, yaw) = est.attitude.euler_angles();
+                Ok(VehiclePose {
+                    attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+                    ned_m: *hold_ned_m,
+                })
+            }
+        }
+    }
+}
+
+/// The camera's optical frame in the scene, with the vehicle at `pose` and the tree at
+/// `tree` (scene -> NED).
+pub fn camera_in_scene(
+    camera: &Camera,
+    mounting: &Mounting,
+    pose: &VehiclePose,
+    tree: &Isometry3<f64>,
+) -> Isometry3<f64> {
+    let body = IsometryMatrix3::from_parts(
+        Translation3::from(pose.ned_m),
+        pose.attitude.to_rotation_matrix(),
+    );
+    let cam = body * mounting.arm_to_body * camera.cam_to_arm;
+    let cam = Isometry3::from_parts(
+        cam.translation,
+        UnitQuaternion::from_rotation_matrix(&cam.rotation),
+    );
+    tree.inverse() * cam
+}
+
+/// The tree placement that puts the scene's fruit `anchor` at `target_arm_mm` (arm frame) with
+/// the vehicle at `pose`, the scene's forward axis along the vehicle's heading (the camera
+/// looks into the canopy as the scene's own camera does).
+pub fn place_tree(
+    scene: &Scene,
+    anchor: usize,
+    target_arm_mm: &Point3<f64>,
+    mounting: &Mounting,
+    pose: &VehiclePose,
+) -> Isometry3<f64> {
+    let target = mounting.to_ned(pose, &(target_arm_mm / 1000.0));
+    let (_, _, heading) = pose.attitude.euler_angles();
+    let rot = tree_to_ned(Vector3::zeros(), heading);
+    let origin = target.coords - rot * scene.fruits[anchor].center.coords;
+    tree_to_ned(origin, heading)
+}
+
+/// The emulated servos as the physics sees them: exact joint angles (not rounded to units),
+/// tool closures as shares of the sequence's closing angles.
+pub struct Readout {
+    servos: ServoHandle,
+    map: ServoMap,
+    /// The finger angle at which the iris is closed around a fruit (deg): the sequence's.
+    fingers_closed_deg: f64,
+    /// The jaw angle at which it is closed on a peduncle (deg): the sequence's.
+    jaw_closed_deg: f64,
+}
+
+impl Readout {
+    /// Reads `servos` through `map`; a tool closing to its `*_closed_deg` closes fully.
+    pub fn new(
+        servos: ServoHandle,
+        map: ServoMap,
+        fingers_closed_deg: f64,
+        jaw_closed_deg: f64,
+    ) -> Self {
+        Self {
+            servos,
+            map,
+            fingers_closed_deg,
+            jaw_closed_deg,
+        }
+    }
+
+    /// The angle of `joint` (deg) from its first servo; `None` when the servo is not on the
+    /// emulated bus.
+    fn deg(&self, joint: Joint) -> Option<f64> {
+        let id = *self.map.ids(joint).ok()?.first()?;
+        let servo_deg = self.servos.position_deg(id)?;
+        self.map.angle_from_servo_deg(joint, id, servo_deg).ok()
+    }
+
+    fn joints(&self, n: usize, joint: impl Fn(usize) -> Joint) -> Option<Joints> {
+        let q: Option<Vec<f64>> = (0..n)
+            .map(|i| self.deg(joint(i)).map(f64::to_radians))
+            .collect();
+        Joints::from_slice(&q?).ok()
+    }
+
+    /// Both arms and their tools now; `None` when a configured servo is missing.
+    pub fn arms(&self) -> Option<ArmsState> {
+        Some(ArmsState {
+            gripper: self.joints(3, Joint::Gripper)?,
+            fixer: self.joints(4, Joint::Fixer)?,
+            fingers: (self.deg(Joint::Fingers)? / self.fingers_closed_deg).clamp(0.0, 1.0),
+            wrist_rad: self.deg(Joint::Wrist)?.to_radians(),
+            jaw: (self.deg(Joint::Jaw)? / self.jaw_closed_deg).clamp(0.0, 1.0),
+        })
+    }
+}
+
+/// The physics judging one trial, stepped from the emulated servos and the vehicle's truth.
+pub struct Judge {
+    /// The physics of this trial's scene.
+    pub physics: HarvestPhysics,
+    readout: Readout,
+}
+
+impl Judge {
+    /// Judges with `physics`, seeing the servos through `readout`.
+    pub fn new(physics: HarvestPhysics, readout: Readout) -> Self {
+        Self { physics, readout }
+    }
+
+    /// Steps the physics to `t`.
+    pub fn step(&mut self, t: Timestamp, vehicle: &Vehicle) -> Result<()> {
+        let arms = self
+            .readout
+            .arms()
+            .context("a configured servo is missing from the emulated bus")?;
+        let (pose, velocity_ned_mps) = vehicle.truth();
+        self.physics.step(&StepInput {
+            t,
+            pose,
+            velocity_ned_mps,
+            arms,
+        });
+        Ok(())
+    }
+
+    /// Gives the servo readout back for the next trial.
+    pub fn into_readout(self) -> Readout {
+        self.readout
+    }
+}
+
+/// What the runner asks during one trial, answered from the bench's world.
+pub struct Around<'a> {
+    /// The vehicle.
+    pub vehicle: &'a Vehicle,
+    /// The physics, stepped at each look.
+    pub judge: &'a mut Judge,
+    /// The companion's planner.
+    pub planner: &'a Planner<'a>,
+    /// The robot (for its home poses).
+    pub robot: &'a Robot,
+    /// The arm-to-body mounting.
+    pub mounting: &'a Mounting,
+    /// The chosen fruit, fixed in local NED where perception put it (m).
+    pub target_ned: Point3<f64>,
+    /// The hover guard (hovering only) and the safety stops already seen.
+    pub guard: Option<(HoverGuard, u64)>,
+    /// The first error of the world itself (a missing servo, no vehicle pose).
+    pub error: Option<String>,
+}
+
+impl Around<'_> {
+    fn why_stop(&mut self) -> Option<String> {
+        if let Some(e) = &self.error {
+            return Some(format!("bench: {e}"));
+        }
+        let Vehicle::Hovering { link, .. } = self.vehicle else {
+            return None;
+        };
+        let (guard, stops_seen) = self.guard.as_mut()?;
+        let safety = link.safety();
+        if safety.stopped_since(*stops_seen) {
+            return Some(
+                safety
+                    .last_stop
+                    .map_or_else(|| "link stop".to_string(), |s| s.reason.to_string()),
+            );
+        }
+        let p = link.latest_position()?;
+        guard
+            .check(&p.ned_m)
+            .map(|d| format!("hover drift {d:.3} m over the guard's tolerance"))
+    }
+}
+
+impl Surroundings for Around<'_> {
+    fn stop_reason(&mut self) -> Option<String> {
+        let why = self.why_stop()?;
+        // From now on the physics expects the arms to stow and then stand still.
+        self.judge.physics.abort_at(self.vehicle.clock().now());
+        Some(why)
+    }
+
+    fn replan(&mut self) -> Result<BimanualPlan, String> {
+        let clock = self.vehicle.clock();
+        let pose = self
+            .vehicle
+            .estimate_at(clock.now())
+            .map_err(|e| format!("{e:#}"))?;
+        let fruit_mm = self.mounting.to_arm(&pose, &self.target_ned) * 1000.0;
+        self.planner
+            .plan(&fruit_mm, &pose.attitude, self.robot.homes())
+            .map_err(|e| format!("re-plan: {e}"))
+    }
+
+    fn pace(&mut self) {
+        let look = Duration::from_secs_f64(LOOK_S);
+        match self.vehicle {
+            Vehicle::Still { clock, .. } => clock.advance(look),
+            Vehicle::Hovering { .. } => std::thread::sleep(look),
+        }
+        let now = self.vehicle.clock().now();
+        if let Err(e) = self.judge.step(now, self.vehicle) {
+            self.error.get_or_insert(format!("{e:#}"));
+        }
+    }
+}
