@@ -55,6 +55,8 @@ struct Arms {
     /// Read-backs of this arm fail from the n-th one on.
     dead_after: Option<(ArmId, usize)>,
     reads: usize,
+    /// What a re-plan answers (the first plan when `None`).
+    replanned: Option<BimanualPlan>,
 }
 
 impl Arms {
@@ -69,6 +71,7 @@ impl Arms {
             moves: [0; 2],
             dead_after: None,
             reads: 0,
+            replanned: None,
         }
     }
 
@@ -164,7 +167,9 @@ fn run(cfg: SequenceConfig, arms: Arms, abort_at_step: Option<usize>) -> Run {
                     }
                     None
                 }
-                Action::Replan => Some(Feedback::Replanned(Box::new(m.plan.clone()))),
+                Action::Replan => Some(Feedback::Replanned(Box::new(
+                    arms.replanned.clone().unwrap_or_else(|| m.plan.clone()),
+                ))),
             };
             if let Some(fb) = fb {
                 todo.extend(seq.feedback(fb, now));
@@ -371,4 +376,37 @@ fn a_servo_that_stops_answering_ends_the_sequence_safely_and_says_so() {
         o => panic!("{o:?}"),
     }
     assert!(r.actions.iter().any(|(_, a)| *a == Action::StopAll));
+}
+
+#[test]
+fn a_re_plan_reaching_the_same_peduncle_point_with_other_fixer_joints_is_taken() {
+    let m = model();
+    let mut other = m.plan.clone();
+    // Another redundant solution of the fixer for the same grasp point: only where the jaw
+    // holds matters, not with which joints.
+    let mut q = other.fixer.staging.to_vec();
+    q[0] += 0.3;
+    other.fixer.staging = Joints::from_slice(&q).unwrap();
+    let mut arms = Arms::new(m.home);
+    arms.replanned = Some(other);
+    let r = run(SequenceConfig::default(), arms, None);
+    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
+}
+
+#[test]
+fn a_re_plan_that_moved_the_peduncle_point_fails_the_harvest_and_stows() {
+    let m = model();
+    let mut moved = m.plan.clone();
+    moved.peduncle_mm.y += 25.0;
+    let mut arms = Arms::new(m.home);
+    arms.replanned = Some(moved);
+    let r = run(SequenceConfig::default(), arms, None);
+    match &r.outcome {
+        Outcome::Failed { why, stowed } => {
+            assert!(why.contains("moved too far") && why.contains("25 mm"), "{why}");
+            assert!(stowed);
+        }
+        o => panic!("{o:?}"),
+    }
+    assert_home(&r);
 }

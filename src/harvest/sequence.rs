@@ -56,6 +56,10 @@ pub struct SequenceConfig {
     /// Re-plan the gripper from the latest vehicle pose before it moves in (attitude and
     /// drift compensation; off only to measure what it gives).
     pub compensate: bool,
+    /// A re-plan whose peduncle grasp point moved farther than this from the held one is
+    /// refused (mm): the fruit is no longer where the jaw holds it. The jaw's own margin on
+    /// the peduncle is 16 mm (the simulator's model of a 40 mm jaw on an 8 mm stem).
+    pub replan_max_shift_mm: f64,
 }
 
 impl Default for SequenceConfig {
@@ -71,6 +75,7 @@ impl Default for SequenceConfig {
             tool_tolerance_deg: 3.0,
             settle_s: 0.6,
             compensate: true,
+            replan_max_shift_mm: 16.0,
         }
     }
 }
@@ -505,15 +510,17 @@ impl Sequence {
 
     fn take_gripper_plan(&mut self, plan: BimanualPlan, now: Timestamp, out: &mut Vec<Action>) {
         // The fixer holds the peduncle and the gripper waits at its approach pose, both where
-        // the first plan put them: the new plan is usable only if it stages the fixer there
-        // and approaches from there too (the fruit moved in the arm frame by little).
-        let (_, fixer_err) = max_error_deg(&plan.fixer.staging, &self.plan.fixer.staging);
+        // the first plan put them: the new plan is usable only if its grasp point on the
+        // peduncle is still where the jaw holds (measured in space: the fixer is redundant, so
+        // a nearby target may be reached with quite different joints) and the gripper
+        // approaches from where it waits.
+        let shift_mm = (plan.peduncle_mm - self.plan.peduncle_mm).norm();
         let (_, approach_err) = max_error_deg(&plan.gripper.approach, &self.plan.gripper.approach);
         let limit = self.cfg.joint_tolerance_deg * 5.0;
-        if fixer_err > limit || approach_err > limit {
+        if shift_mm > self.cfg.replan_max_shift_mm || approach_err > limit {
             let why = format!(
-                "re-plan: the fruit moved too far while the fixer held it (fixer staging \
-                 {fixer_err:.1} deg, gripper approach {approach_err:.1} deg away)"
+                "re-plan: the fruit moved too far while the fixer held it (peduncle point \
+                 {shift_mm:.0} mm away, gripper approach {approach_err:.1} deg away)"
             );
             self.fail(why, now, out);
             return;

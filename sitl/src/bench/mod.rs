@@ -85,6 +85,9 @@ pub struct TrialReport {
     pub scene_seed: u64,
     /// Fruits the detector located in the frame.
     pub located: usize,
+    /// How far the companion's estimate of the vehicle's pose at the frame's capture was
+    /// from the truth: `[position (mm), attitude (deg)]`.
+    pub capture_pose_error: [f64; 2],
     /// Where perception put the chosen fruit (arm frame, mm), if one was chosen.
     pub target_arm_mm: Option<[f64; 3]>,
     /// A fruit reached the deposit.
@@ -349,6 +352,7 @@ impl Rig<'_> {
             trial: i,
             scene_seed,
             located: 0,
+            capture_pose_error: [0.0; 2],
             target_arm_mm: None,
             harvested: false,
             result: String::new(),
@@ -395,6 +399,10 @@ impl Rig<'_> {
         let perceived = self.pipeline.run(&frame).context("perception")?;
         let est = self.vehicle.estimate_at(capture)?;
         report.located = perceived.located.fruits.len();
+        report.capture_pose_error = [
+            (est.ned_m - truth.ned_m).norm() * 1000.0,
+            est.attitude.angle_to(&truth.attitude).to_degrees(),
+        ];
         let homes = self.v.robot.homes();
         let chosen = perceived.located.fruits.iter().find_map(|f| {
             let mm = f.position_arm_m * 1000.0;
