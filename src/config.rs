@@ -51,14 +51,14 @@ pub struct Config {
 /// A configuration file could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
+    /// The file could not be read. The OS error is in the message, not a `source` too, so
+    /// a report that prints the chain shows it once.
+    #[error("{file}: cannot read: {cause}")]
     Io {
         /// The file.
         file: String,
         /// The OS error.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// YAML syntax, an unknown key, a missing key or a value of the wrong type.
     #[error("{file}:{line}:{column}: {message}")]
@@ -120,9 +120,9 @@ impl Config {
     /// Reads, parses and validates a YAML file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Io {
             file: file.clone(),
-            source,
+            cause,
         })?;
         Self::from_yaml(&text, &file)
     }

@@ -139,6 +139,8 @@ fn check_config_accepts_the_default_and_refuses_broken_files() {
         err.contains("no/such/file.yaml") && err.contains("cannot read"),
         "{err}"
     );
+    // The OS error once: in the message, not repeated as its source.
+    assert_eq!(err.matches("os error").count(), 1, "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

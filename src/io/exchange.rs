@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 use super::serial::open_device;
 use super::Framing;
 
-/// Why an exchange (or opening the port) failed.
+/// Why an exchange (or opening the port) failed. The messages carry the OS error's text, so
+/// it is not returned as a `source` too: a report that prints the chain would show it twice.
 #[derive(Debug, thiserror::Error)]
 pub enum ExchangeError {
     /// No matching frame arrived before the deadline. The bus is idle again: retry or give
@@ -22,22 +23,20 @@ pub enum ExchangeError {
     },
     /// The device hung up or disappeared (unplugged adapter, closed pseudo-terminal): open a
     /// new [`Exchange`] when it is back.
-    #[error("{path} is gone ({source}); check the cable and reopen it")]
+    #[error("{path} is gone ({cause}); check the cable and reopen it")]
     PortGone {
         /// The port.
         path: String,
         /// What the OS said.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// Any other error from the OS while opening, reading or writing.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// The port.
         path: String,
         /// What the OS said.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
 }
 
@@ -129,17 +128,17 @@ impl<F: Framing> Exchange<F> {
         })
     }
 
-    fn error_for(path: &str, source: std::io::Error) -> ExchangeError {
+    fn error_for(path: &str, cause: std::io::Error) -> ExchangeError {
         let path = path.to_string();
-        if is_gone(&source, &path) {
-            ExchangeError::PortGone { path, source }
+        if is_gone(&cause, &path) {
+            ExchangeError::PortGone { path, cause }
         } else {
-            ExchangeError::Io { path, source }
+            ExchangeError::Io { path, cause }
         }
     }
 
-    fn error(&self, source: std::io::Error) -> ExchangeError {
-        Self::error_for(&self.path, source)
+    fn error(&self, cause: std::io::Error) -> ExchangeError {
+        Self::error_for(&self.path, cause)
     }
 
     /// Writes `request` whole, waiting at most `timeout` for the device to take it.
@@ -541,9 +540,12 @@ mod tests {
         assert!(matches!(r, Err(ExchangeError::PortGone { .. })), "{r:?}");
         assert_eq!(servo.join().unwrap(), 1);
         let missing = Exchange::open("/dev/avoharvest-no-such-tty", 115_200, Lx::default());
-        assert!(
-            matches!(missing, Err(ExchangeError::PortGone { .. })),
-            "{missing:?}"
-        );
+        let e = missing.expect_err("no such device");
+        let ExchangeError::PortGone { cause, .. } = &e else {
+            panic!("{e:?}");
+        };
+        // The OS error is in the message and not a source too, so a chain prints it once.
+        assert!(e.to_string().contains(&cause.to_string()), "{e}");
+        assert!(std::error::Error::source(&e).is_none(), "{e}");
     }
 }
