@@ -157,6 +157,8 @@ impl Config {
         self.workspace.validate(&mut v, "workspace");
         self.link.validate(&mut v, "link");
         self.servos.validate(&mut v, "servos");
+        self.servos
+            .validate_against_arms(&mut v, "servos", &self.arms, "arms");
         v.problems
     }
 }
