@@ -119,3 +119,48 @@ servos:
         - { servos: [{ id: 14 }], limits_deg: [-90, 90] }
         - { servos: [{ id: 15 }], limits_deg: [-90, 90] }
       jaw: { servos: [{ id: 16 }], limits_deg: [0, 60] }        # 0 = jaw open
+
+harvest:
+  planner:                      # where both arms stage for one fruit and how they get there
+    # Joint speed limit. LX-16A: 60 deg in 0.16 s at 7.4 V, no load (333-375 deg/s); about
+    # half of that for 7 V and the tandem base joints under load.
+    joint_speed_deg_s: 180
+    min_move_s: 0.3             # s, shortest move of a phase: short moves are stretched, not jerked
+    standoff_mm: 60             # approach pose this far short of the staging point, then straight in
+    min_standoff_mm: 20         # shortest stand-off accepted where the full one is out of reach
+    inline_step_mm: 15          # IK samples along the straight-in move
+    deposit_deg: [60, 0, 45]    # gripper joints where it drops the fruit; within arms.gripper limits
+    sweep_step_mm: 48           # longest motion of one collision-checked interval before halving
+    sweep_floor_mm: 0.5         # below this a touch of the inflated arm counts as a collision
+    # Scoring of staging candidates: clearance (up to clearance_cap_mm, more scores no
+    # better), largest joint travel (per rad), the fixer's jaw axis off the horizontal.
+    clearance_cap_mm: 40
+    clearance_weight: 1.0
+    travel_weight: 0.3
+    horizontal_weight: 1.0
+    candidates: 6               # fixer staging candidates evaluated in full per gripper branch
+    # Out of reach: search this radius around the fruit for a place this deep in the
+    # task-feasible set, and suggest a vehicle move of at most max_step_m (m) towards it.
+    reposition_radius_mm: 600
+    reposition_depth_mm: 40
+    max_step_m: 1.0
+    pauses:                     # s, nominal tool times: the cycle-time estimate only
+      fixer_close_s: 0.3        # the jaw closes on the peduncle
+      grasp_s: 1.0              # the iris closes and the wrist twists the fruit off
+      fixer_open_s: 0.3         # the jaw opens
+      release_s: 0.3            # the fingers open over the drop point
+  sequence:                     # the harvest steps, each verified by read-back
+    fix_delay_s: 0.2            # s, the fixer holds this long before the gripper moves in (paper)
+    # Tool angles (deg, 0 = open), within the servo limits of servos.map: a hand closing on
+    # a fruit or peduncle stops short of them.
+    jaw_closed_deg: 50
+    fingers_closed_deg: 80
+    twist_deg: 100              # the wrist twist that detaches the fruit
+    tool_time_ms: 300           # one tool motion
+    close_accept: 0.5           # a closing tool counts as closed past this share of its stroke
+    joint_tolerance_deg: 2.0    # an arm phase is reached when every joint is this close
+    tool_tolerance_deg: 3.0     # a tool step is reached this close to an opening or twist goal
+    settle_s: 0.6               # s, allowed after a step's nominal end for its read-back to agree
+    # Re-plan the gripper from the latest vehicle pose before it stages (attitude and drift
+    # compensation); false only to measure what it gives.
+    compensate: true

@@ -6,15 +6,21 @@
 //! subsystem that owns it: `arms` and `chassis` in [`crate::model::robot::config`], `camera` in
 //! [`crate::model::camera::config`], `mounting` (and every rigid transform) in
 //! [`crate::model::frames::config`], `workspace` in [`crate::model::workspace::config`], `link` in
-//! [`crate::link::config`], `servos` in [`crate::servo::config`]. Run-time types (the [`crate::model::robot::Robot`], [`crate::model::camera::Camera`] and
-//! its [`crate::model::camera::Intrinsics`]) are built from these and are what the rest of the code
-//! uses.
+//! [`crate::link::config`], `servos` in [`crate::servo::config`], `harvest` (the planner's and
+//! the sequence's settings) in [`crate::harvest::config`]. Checks across sections are the
+//! owner's too: the servo map against the arms' joint limits, the harvest's drop pose and tool
+//! angles against those and the servo limits. Run-time types (the
+//! [`crate::model::robot::Robot`], [`crate::model::camera::Camera`] and its
+//! [`crate::model::camera::Intrinsics`], the [`crate::plan::PlannerConfig`] and
+//! [`crate::harvest::sequence::SequenceConfig`]) are built from these and are what the rest of
+//! the code uses.
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
 
 // Each section is owned, and validated, by its subsystem; the file is their composition.
+pub use crate::harvest::config::HarvestConfig;
 pub use crate::link::config::{LinkConfig, SigningSettings, StreamRates};
 pub use crate::model::camera::config::CameraConfig;
 pub use crate::model::frames::config::FrameConfig;
@@ -46,6 +52,8 @@ pub struct Config {
     pub link: LinkConfig,
     /// The arm servos: the bus and which servo drives which joint.
     pub servos: ServosConfig,
+    /// How one fruit is planned and harvested.
+    pub harvest: HarvestConfig,
 }
 
 /// A configuration file could not be used.
@@ -159,6 +167,14 @@ impl Config {
         self.servos.validate(&mut v, "servos");
         self.servos
             .validate_against_arms(&mut v, "servos", &self.arms, "arms");
+        self.harvest.validate(
+            &mut v,
+            "harvest",
+            &self.arms,
+            "arms",
+            &self.servos.map,
+            "servos.map",
+        );
         v.problems
     }
 }

@@ -27,9 +27,11 @@ pub mod threads;
 pub mod time;
 pub mod tlog;
 
-use config::{Config, ConfigError};
+use config::{Config, ConfigError, HarvestConfig};
+use model::frames::Mounting;
 use model::robot::Robot;
 use model::workspace::WorkspaceMap;
+use plan::Planner;
 
 /// A configuration that passed every check, with the robot model and workspace built from it.
 #[derive(Debug, Clone)]
@@ -40,6 +42,29 @@ pub struct Validated {
     pub robot: Robot,
     /// The task-feasible workspace at the configured resolution.
     pub workspace: WorkspaceMap,
+    /// The configuration's name in messages (its path, or [`config::BUILTIN_NAME`]).
+    pub file: String,
+}
+
+impl Validated {
+    /// The planner with the configured settings (`harvest.planner`). It checks what needs the
+    /// built robot too (a drop pose clear of the chassis and of the stowed fixer); a refusal
+    /// names the setting, like any invalid one.
+    pub fn planner(&self) -> Result<Planner<'_>, ConfigError> {
+        let mounting = Mounting::new(&self.config.mounting);
+        Planner::new(
+            &self.robot,
+            &self.workspace,
+            &mounting,
+            self.config.harvest.planner(),
+        )
+        .map_err(|e| {
+            ConfigError::invalid(
+                &self.file,
+                vec![HarvestConfig::planner_problem("harvest", e)],
+            )
+        })
+    }
 }
 
 /// Loads a configuration file (or the built-in default when `path` is `None`) and builds the
@@ -83,5 +108,6 @@ pub fn load_validated(
         config,
         robot,
         workspace,
+        file,
     })
 }

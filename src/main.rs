@@ -233,13 +233,19 @@ fn run(cli: Cli) -> Result<()> {
 
 fn check_config(file: PathBuf, json: bool) -> Result<()> {
     let v = load_validated(Some(&file), None)?;
+    // The planner's own checks need the built robot (the drop pose against the chassis).
+    let planner = v.planner()?;
+    let p = planner.config();
+    let seq = v.config.harvest.sequence();
     let s = v.workspace.summary();
     let (h, vf) = v.robot.camera.fov_deg();
     if json {
         println!(
             "{}",
             json!({"file": file.display().to_string(), "valid": true, "chassis_shapes": v.config.chassis.shapes.len(),
-                   "camera_fov_deg": [h, vf], "workspace": s})
+                   "camera_fov_deg": [h, vf], "workspace": s,
+                   "harvest": {"joint_speed_deg_s": p.joint_speed_deg_s, "standoff_mm": p.standoff_mm,
+                               "fix_delay_s": seq.fix_delay_s, "compensate": seq.compensate}})
         );
     } else {
         println!("{}: OK", file.display());
@@ -249,6 +255,15 @@ fn check_config(file: PathBuf, json: bool) -> Result<()> {
         println!(
             "  task-feasible: {:.2} L, {:.2} L of it visible to the camera ({} mm voxels)",
             s.task_feasible_l, s.task_feasible_visible_l, s.resolution_mm
+        );
+        println!(
+            "  harvest: joints at <= {} deg/s, stand-off {} mm (>= {}), fix delay {} s, \
+             attitude compensation {}; drop pose clear",
+            p.joint_speed_deg_s,
+            p.standoff_mm,
+            p.min_standoff_mm,
+            seq.fix_delay_s,
+            if seq.compensate { "on" } else { "off" }
         );
     }
     Ok(())
@@ -324,7 +339,6 @@ fn ik(config: Option<PathBuf>, arm: ArmId, target: &str, json: bool) -> Result<(
 }
 
 fn plan(config: Option<PathBuf>, target: &str, attitude: &str, json: bool) -> Result<()> {
-    use avoharvest::plan::{Planner, PlannerConfig};
     let t = parse_list("--target-arm-mm", target, &[3])?;
     let a = parse_list("--attitude-deg", attitude, &[3])?;
     let fruit = Point3::new(t[0], t[1], t[2]);
@@ -334,8 +348,7 @@ fn plan(config: Option<PathBuf>, target: &str, attitude: &str, json: bool) -> Re
         a[2].to_radians(),
     );
     let v = load_validated(config.as_deref(), None)?;
-    let mounting = avoharvest::model::frames::Mounting::new(&v.config.mounting);
-    let planner = Planner::new(&v.robot, &v.workspace, &mounting, PlannerConfig::default())?;
+    let planner = v.planner()?;
     let current = [ArmId::Gripper, ArmId::Fixer].map(|id| v.robot.arm(id).home());
     let start = std::time::Instant::now();
     let result = planner.plan(&fruit, &att, current);

@@ -106,6 +106,7 @@ fn check_config_accepts_the_default_and_refuses_broken_files() {
     let (rc, out, err) = avoharvest(&["check-config", "config/default.yaml"]);
     assert_eq!(rc, 0, "{err}");
     assert!(out.contains("OK") && out.contains("task-feasible"), "{out}");
+    assert!(out.contains("attitude compensation on"), "{out}");
 
     let (rc, _, err) = avoharvest(&["check-config", "config/paper-literal-camera.yaml"]);
     assert_ne!(rc, 0);
@@ -132,6 +133,20 @@ fn check_config_accepts_the_default_and_refuses_broken_files() {
     let (rc, _, err) = avoharvest(&["check-config", bad.to_str().unwrap()]);
     assert_ne!(rc, 0);
     assert!(err.contains("arms.gripper.links[2].a_mm"), "{err}");
+
+    // The planner's own check, which needs the built robot: a drop pose in the landing gear.
+    std::fs::write(
+        &bad,
+        text.replace("deposit_deg: [60, 0, 45]", "deposit_deg: [0, 90, 0]"),
+    )
+    .unwrap();
+    let (rc, _, err) = avoharvest(&["check-config", bad.to_str().unwrap()]);
+    assert_ne!(rc, 0);
+    assert!(
+        err.contains("bad.yaml")
+            && err.contains("harvest.planner.deposit_deg: the gripper collides"),
+        "{err}"
+    );
 
     let (rc, _, err) = avoharvest(&["check-config", "no/such/file.yaml"]);
     assert_ne!(rc, 0);

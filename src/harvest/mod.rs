@@ -7,10 +7,13 @@
 //! - [`sequence`]: fixer holds, gripper grasps and twists, both home; every step verified;
 //!   abort or failure at any step stops, opens the hands and stows along the checked paths;
 //! - [`runner`]: carries the sequence's actions out on the arms, on a thread of its own;
+//! - [`config`]: the `harvest` section of the configuration, the planner's and the
+//!   sequence's settings;
 //! - [`guard`]: the hover-drift guard. The link already stops setpoints on link loss,
 //!   takeover, low battery and abort ([`crate::link::safety`]); the guard here watches what
 //!   only arm work cares about: drifting away from the hover point.
 
+pub mod config;
 pub mod guard;
 pub mod runner;
 pub mod sequence;
