@@ -1,7 +1,7 @@
 //! The `servos` section of the configuration: the serial bus the LX-16A servos hang on, and
 //! which servo drives which joint ([`super::map::ServoMapSpec`]). Validated here, and against
-//! the robot model's joint limits ([`ServosConfig::validate_against_arms`]); the map itself is
-//! built by [`super::map::ServoMap::new`].
+//! the robot model's joint limits (every joint's range and stowed angle within its servo
+//! limits); the map itself is built by [`super::map::ServoMap::new`].
 
 use serde::{Deserialize, Serialize};
 
