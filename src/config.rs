@@ -6,15 +6,21 @@
 //! subsystem that owns it: `arms` and `chassis` in [`crate::model::robot::config`], `camera` in
 //! [`crate::model::camera::config`], `mounting` (and every rigid transform) in
 //! [`crate::model::frames::config`], `workspace` in [`crate::model::workspace::config`], `link` in
-//! [`crate::link::config`], `servos` in [`crate::servo::config`]. Run-time types (the [`crate::model::robot::Robot`], [`crate::model::camera::Camera`] and
-//! its [`crate::model::camera::Intrinsics`]) are built from these and are what the rest of the code
-//! uses.
+//! [`crate::link::config`], `servos` in [`crate::servo::config`], `harvest` (the planner's and
+//! the sequence's settings) in [`crate::harvest::config`]. Checks across sections are the
+//! owner's too: the servo map against the arms' joint limits, the harvest's drop pose and tool
+//! angles against those and the servo limits. Run-time types (the
+//! [`crate::model::robot::Robot`], [`crate::model::camera::Camera`] and its
+//! [`crate::model::camera::Intrinsics`], the [`crate::plan::PlannerConfig`] and
+//! [`crate::harvest::sequence::SequenceConfig`]) are built from these and are what the rest of
+//! the code uses.
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
 
 // Each section is owned, and validated, by its subsystem; the file is their composition.
+pub use crate::harvest::config::HarvestConfig;
 pub use crate::link::config::{LinkConfig, SigningSettings, StreamRates};
 pub use crate::model::camera::config::CameraConfig;
 pub use crate::model::frames::config::FrameConfig;
@@ -46,19 +52,21 @@ pub struct Config {
     pub link: LinkConfig,
     /// The arm servos: the bus and which servo drives which joint.
     pub servos: ServosConfig,
+    /// How one fruit is planned and harvested.
+    pub harvest: HarvestConfig,
 }
 
 /// A configuration file could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
+    /// The file could not be read. The OS error is in the message, not a `source` too, so
+    /// a report that prints the chain shows it once.
+    #[error("{file}: cannot read: {cause}")]
     Io {
         /// The file.
         file: String,
         /// The OS error.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// YAML syntax, an unknown key, a missing key or a value of the wrong type.
     #[error("{file}:{line}:{column}: {message}")]
@@ -120,9 +128,9 @@ impl Config {
     /// Reads, parses and validates a YAML file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| ConfigError::Io {
             file: file.clone(),
-            source,
+            cause,
         })?;
         Self::from_yaml(&text, &file)
     }
@@ -157,6 +165,16 @@ impl Config {
         self.workspace.validate(&mut v, "workspace");
         self.link.validate(&mut v, "link");
         self.servos.validate(&mut v, "servos");
+        self.servos
+            .validate_against_arms(&mut v, "servos", &self.arms, "arms");
+        self.harvest.validate(
+            &mut v,
+            "harvest",
+            &self.arms,
+            "arms",
+            &self.servos.map,
+            "servos.map",
+        );
         v.problems
     }
 }
