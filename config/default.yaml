@@ -160,3 +160,4 @@ harvest:
     # Re-plan the gripper from the latest vehicle pose before it stages (attitude and drift
     # compensation); false only to measure what it gives.
     compensate: true
+    replan_max_shift_mm: 16     # a re-plan whose peduncle point moved farther is refused (the jaw's margin)

@@ -356,13 +356,14 @@ async fn main() -> Result<()> {
                 None => avoharvest::perception::detector::Detector::builtin(settings)?,
             };
             let pipeline = avoharvest::perception::pipeline::Pipeline::new(detector, v.clone());
-            let mut sequence = avoharvest::harvest::sequence::SequenceConfig::default();
-            sequence.compensate = !no_compensation;
+            let mut sequence = v.config.harvest.sequence();
+            // The flag turns it off; the configuration may have it off already.
+            sequence.compensate &= !no_compensation;
             let cfg = avoharvest_sitl::bench::BenchConfig {
                 seed,
                 trials,
                 fruits,
-                planner: avoharvest::plan::PlannerConfig::default(),
+                planner: v.config.harvest.planner(),
                 sequence,
             };
             let t0 = std::time::Instant::now();

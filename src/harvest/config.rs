@@ -110,6 +110,9 @@ pub struct SequenceSettings {
     /// Re-plan the gripper from the latest vehicle pose before it stages (attitude and drift
     /// compensation); off only to measure what it gives.
     pub compensate: bool,
+    /// A re-plan whose peduncle grasp point moved farther than this from the held one is
+    /// refused (mm).
+    pub replan_max_shift_mm: f64,
 }
 
 impl From<&HarvestConfig> for PlannerConfig {
@@ -157,6 +160,7 @@ impl From<&HarvestConfig> for SequenceConfig {
             tool_tolerance_deg: s.tool_tolerance_deg,
             settle_s: s.settle_s,
             compensate: s.compensate,
+            replan_max_shift_mm: s.replan_max_shift_mm,
         }
     }
 }
@@ -365,6 +369,11 @@ impl SequenceSettings {
             "3 is usual",
         );
         v.positive(&k("settle_s"), self.settle_s, "0.6 is usual");
+        v.positive(
+            &k("replan_max_shift_mm"),
+            self.replan_max_shift_mm,
+            "16 (the jaw's margin on the peduncle) is usual",
+        );
     }
 }
 
