@@ -55,8 +55,8 @@ struct Arms {
     /// Read-backs of this arm fail from the n-th one on.
     dead_after: Option<(ArmId, usize)>,
     reads: usize,
-    /// What a re-plan answers (the first plan when `None`).
-    replanned: Option<BimanualPlan>,
+    /// What each re-plan answers, in order (the first plan when none is left).
+    replanned: VecDeque<BimanualPlan>,
 }
 
 impl Arms {
@@ -71,7 +71,7 @@ impl Arms {
             moves: [0; 2],
             dead_after: None,
             reads: 0,
-            replanned: None,
+            replanned: VecDeque::new(),
         }
     }
 
@@ -167,8 +167,8 @@ fn run(cfg: SequenceConfig, arms: Arms, abort_at_step: Option<usize>) -> Run {
                     }
                     None
                 }
-                Action::Replan => Some(Feedback::Replanned(Box::new(
-                    arms.replanned.clone().unwrap_or_else(|| m.plan.clone()),
+                Action::Replan { .. } => Some(Feedback::Replanned(Box::new(
+                    arms.replanned.pop_front().unwrap_or_else(|| m.plan.clone()),
                 ))),
             };
             if let Some(fb) = fb {
@@ -278,16 +278,32 @@ fn a_full_harvest_runs_every_step_in_order_and_ends_home() {
         stage_t >= jaw + 0.3 + 0.2 - 1e-9,
         "jaw {jaw} s, gripper stage {stage_t} s"
     );
-    // Compensation re-plans once, just before the gripper moves in.
-    let replan = first_time(&r, |a| *a == Action::Replan);
-    assert!(replan > jaw && replan <= stage_t);
-    assert_eq!(
-        r.actions
-            .iter()
-            .filter(|(_, a)| *a == Action::Replan)
-            .count(),
-        1
+    // Compensation re-plans twice: before the fixer moves in (from both approach poses) and
+    // before the gripper does (the fixer holding).
+    let replans: Vec<(f64, &Action)> = r
+        .actions
+        .iter()
+        .filter(|(_, a)| matches!(a, Action::Replan { .. }))
+        .map(|(t, a)| (*t, a))
+        .collect();
+    assert_eq!(replans.len(), 2, "{replans:?}");
+    let fixer_stage_t = r
+        .steps
+        .iter()
+        .find(|(_, s)| s == "fixer Stage")
+        .map(|(t, _)| *t)
+        .unwrap();
+    assert!(
+        replans[0].0 <= fixer_stage_t + 1e-9 && fixer_stage_t < jaw,
+        "{replans:?} {fixer_stage_t} {jaw} {:?}",
+        r.steps
     );
+    assert!(replans[1].0 > jaw && replans[1].0 <= stage_t);
+    // Both from where the arms stood when the plan was made: the planner's choices stay.
+    let m = model();
+    for (_, a) in &replans {
+        assert_eq!(**a, Action::Replan { start: m.home });
+    }
     // One servo command per trajectory segment, never a longer time than the plan's.
     let plan_s = model().plan.duration_s;
     assert!(r.steps.last().unwrap().0 < plan_s + 10.0);
@@ -301,7 +317,10 @@ fn without_compensation_nothing_is_re_planned() {
     };
     let r = run(cfg, Arms::new(model().home), None);
     assert_eq!(r.outcome, Outcome::Completed);
-    assert!(!r.actions.iter().any(|(_, a)| *a == Action::Replan));
+    assert!(!r
+        .actions
+        .iter()
+        .any(|(_, a)| matches!(a, Action::Replan { .. })));
 }
 
 #[test]
@@ -388,7 +407,8 @@ fn a_re_plan_reaching_the_same_peduncle_point_with_other_fixer_joints_is_taken()
     q[0] += 0.3;
     other.fixer.staging = Joints::from_slice(&q).unwrap();
     let mut arms = Arms::new(m.home);
-    arms.replanned = Some(other);
+    // The fixer's own re-plan keeps its joints; the gripper's comes with other fixer joints.
+    arms.replanned = [m.plan.clone(), other].into();
     let r = run(SequenceConfig::default(), arms, None);
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
 }
@@ -399,11 +419,16 @@ fn a_re_plan_that_moved_the_peduncle_point_fails_the_harvest_and_stows() {
     let mut moved = m.plan.clone();
     moved.peduncle_mm.y += 25.0;
     let mut arms = Arms::new(m.home);
-    arms.replanned = Some(moved);
+    // The fixer re-aims at the first plan's peduncle point and holds it there; the gripper's
+    // re-plan then finds the peduncle point 25 mm away.
+    arms.replanned = [m.plan.clone(), moved].into();
     let r = run(SequenceConfig::default(), arms, None);
     match &r.outcome {
         Outcome::Failed { why, stowed } => {
-            assert!(why.contains("moved too far") && why.contains("25 mm"), "{why}");
+            assert!(
+                why.contains("moved too far") && why.contains("25 mm"),
+                "{why}"
+            );
             assert!(stowed);
         }
         o => panic!("{o:?}"),

@@ -5,7 +5,7 @@ use avoharvest::config::Config;
 use avoharvest::harvest::runner::{self, Surroundings};
 use avoharvest::harvest::sequence::{Outcome, Sequence, SequenceConfig};
 use avoharvest::model::frames::Mounting;
-use avoharvest::model::robot::ArmId;
+use avoharvest::model::robot::{ArmId, Joints};
 use avoharvest::plan::{BimanualPlan, Planner, PlannerConfig};
 use avoharvest::servo::arms::{ArmActuator, ServoArms};
 use avoharvest::servo::map::ServoMap;
@@ -32,7 +32,7 @@ impl Surroundings for Around {
             .filter(|n| self.looks > *n)
             .map(|_| "operator abort".to_string())
     }
-    fn replan(&mut self) -> Result<BimanualPlan, String> {
+    fn replan(&mut self, _start: [Joints; 2]) -> Result<BimanualPlan, String> {
         Ok(self.plan.clone())
     }
     fn pace(&mut self) {

@@ -7,6 +7,7 @@
 //! hover guard, the operator). Out: the [`Outcome`], after every action was carried out.
 
 use crate::harvest::sequence::{Action, Feedback, Outcome, Sequence};
+use crate::model::robot::Joints;
 use crate::plan::BimanualPlan;
 use crate::servo::arms::ArmActuator;
 use crate::time::Clock;
@@ -15,8 +16,9 @@ use crate::time::Clock;
 pub trait Surroundings {
     /// A reason to stop now (abort, link lost, takeover, battery, hover drift), if any.
     fn stop_reason(&mut self) -> Option<String>;
-    /// A fresh plan for the same fruit from the latest vehicle pose.
-    fn replan(&mut self) -> Result<BimanualPlan, String>;
+    /// A fresh plan for the same fruit from the latest vehicle pose, planned from the arms at
+    /// `start` (gripper, fixer; see [`Action::Replan`]).
+    fn replan(&mut self, start: [Joints; 2]) -> Result<BimanualPlan, String>;
     /// Lets time pass between two looks at the sequence (sleeps on the real clock; advances
     /// a simulated one).
     fn pace(&mut self);
@@ -84,7 +86,7 @@ fn carry_out(
             }
             None
         }
-        Action::Replan => Some(match around.replan() {
+        Action::Replan { start } => Some(match around.replan(start) {
             Ok(p) => Feedback::Replanned(Box::new(p)),
             Err(e) => Feedback::Error(e),
         }),

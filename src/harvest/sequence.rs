@@ -108,8 +108,14 @@ pub enum Action {
     /// Stop every servo where it is.
     StopAll,
     /// Re-express the fruit in the arm frame with the latest vehicle pose and plan again from
-    /// the arms' current joints; answer with [`Feedback::Replanned`] or [`Feedback::Error`].
-    Replan,
+    /// `start` (gripper, fixer); answer with [`Feedback::Replanned`] or [`Feedback::Error`].
+    Replan {
+        /// Where the arms stood when the first plan was made: planning from the same start
+        /// keeps the planner's choices (IK branches, the redundant fixer's posture) where the
+        /// first plan made them, so the new approach and staging are a small correction of
+        /// the old ones, from which the arm then moves straight in.
+        start: [Joints; 2],
+    },
 }
 
 /// What the runner observed.
@@ -166,7 +172,8 @@ enum Op {
         closing: bool,
     },
     Wait(f64),
-    Replan,
+    /// Re-plan this arm's move in, from where it waits.
+    Replan(ArmId),
 }
 
 impl Op {
@@ -176,7 +183,7 @@ impl Op {
             Op::Undo(a, _) => format!("{} back", a.name()),
             Op::Tool { tool, deg, .. } => format!("{tool:?} to {deg:.0} deg"),
             Op::Wait(s) => format!("wait {s:.2} s"),
-            Op::Replan => "re-plan".into(),
+            Op::Replan(a) => format!("{} re-plan", a.name()),
         }
     }
 }
@@ -209,7 +216,7 @@ enum State {
         next_poll: Timestamp,
     },
     Waiting(Timestamp),
-    Replanning(Timestamp),
+    Replanning(ArmId, Timestamp),
     Finished,
 }
 
@@ -226,8 +233,10 @@ pub struct Sequence {
     plan: BimanualPlan,
     ops: VecDeque<Op>,
     state: State,
-    /// The gripper's straight-in move after a re-plan, from where it waits.
-    gripper_stage: Option<Trajectory>,
+    /// Each arm's straight-in move after a re-plan, from where it waits (gripper, fixer).
+    stage: [Option<Trajectory>; 2],
+    /// Where the arms stood when the plan was made (gripper, fixer).
+    start: [Joints; 2],
     /// Arm moves made so far (the part actually run), for unwinding.
     done: Vec<(ArmId, Trajectory)>,
     /// Set once an abort or a failure turned the sequence into stowing.
@@ -289,6 +298,10 @@ impl Sequence {
             deg,
             closing: false,
         };
+        let start = ArmId::ALL.map(|a| {
+            let p = plan.arm(a);
+            p.to_staging.points.first().map_or(p.approach, |(_, q)| *q)
+        });
         let mut ops = VecDeque::new();
         for step in &plan.schedule {
             match (step.arm, step.phase) {
@@ -297,13 +310,18 @@ impl Sequence {
                     // where the vehicle is now.
                     ops.push_back(Op::Wait(cfg.fix_delay_s));
                     if cfg.compensate {
-                        ops.push_back(Op::Replan);
+                        ops.push_back(Op::Replan(ArmId::Gripper));
                     }
                     ops.push_back(Op::Arm(step.arm, step.phase));
                     ops.push_back(close(Tool::Fingers, cfg.fingers_closed_deg));
                     ops.push_back(open(Tool::Wrist, cfg.twist_deg));
                 }
                 (ArmId::Fixer, Phase::Stage) => {
+                    // The fruit hangs still in the world while the vehicle moves: the fixer
+                    // too moves in from where the vehicle is now.
+                    if cfg.compensate {
+                        ops.push_back(Op::Replan(ArmId::Fixer));
+                    }
                     ops.push_back(Op::Arm(step.arm, step.phase));
                     ops.push_back(close(Tool::Jaw, cfg.jaw_closed_deg));
                 }
@@ -324,7 +342,8 @@ impl Sequence {
             plan,
             ops,
             state: State::Next,
-            gripper_stage: None,
+            stage: [None, None],
+            start,
             done: Vec::new(),
             ending: None,
             stow_failed: false,
@@ -408,8 +427,8 @@ impl Sequence {
                     self.fail(why, now, &mut out);
                 }
             }
-            (Feedback::Replanned(plan), State::Replanning(_)) => {
-                self.take_gripper_plan(*plan, now, &mut out);
+            (Feedback::Replanned(plan), State::Replanning(arm, _)) => {
+                self.take_plan(arm, *plan, now, &mut out);
             }
             // A late answer to something no longer asked: nothing to do.
             _ => {}
@@ -439,7 +458,7 @@ impl Sequence {
             State::Moving(m) => format!("{} move", m.arm.name()),
             State::VerifyArm { arm, .. } => format!("{} move", arm.name()),
             State::VerifyTool { tool, .. } => format!("{tool:?}"),
-            State::Replanning(_) => "re-plan".into(),
+            State::Replanning(arm, _) => format!("{} re-plan", arm.name()),
             _ => "sequence".into(),
         }
     }
@@ -508,36 +527,47 @@ impl Sequence {
         });
     }
 
-    fn take_gripper_plan(&mut self, plan: BimanualPlan, now: Timestamp, out: &mut Vec<Action>) {
-        // The fixer holds the peduncle and the gripper waits at its approach pose, both where
-        // the first plan put them: the new plan is usable only if its grasp point on the
-        // peduncle is still where the jaw holds (measured in space: the fixer is redundant, so
-        // a nearby target may be reached with quite different joints) and the gripper
-        // approaches from where it waits.
-        let shift_mm = (plan.peduncle_mm - self.plan.peduncle_mm).norm();
-        let (_, approach_err) = max_error_deg(&plan.gripper.approach, &self.plan.gripper.approach);
+    /// Takes `arm`'s part of a fresh plan, made with the fruit re-expressed from the latest
+    /// vehicle pose, for its move in.
+    fn take_plan(&mut self, arm: ArmId, plan: BimanualPlan, now: Timestamp, out: &mut Vec<Action>) {
+        // The arm waits at its approach pose: the new plan is usable only if it approaches
+        // from there too (the fruit moved in the arm frame by little).
+        let (_, approach_err) =
+            max_error_deg(&plan.arm(arm).approach, &self.plan.arm(arm).approach);
         let limit = self.cfg.joint_tolerance_deg * 5.0;
-        if shift_mm > self.cfg.replan_max_shift_mm || approach_err > limit {
+        // Once the fixer holds, the gripper's plan must also grasp the peduncle where the jaw
+        // holds it (measured in space: the fixer is redundant, so a nearby target may be
+        // reached with quite different joints).
+        let shift_mm = (plan.peduncle_mm - self.plan.peduncle_mm).norm();
+        let held_moved = arm == ArmId::Gripper && shift_mm > self.cfg.replan_max_shift_mm;
+        if held_moved || approach_err > limit {
             let why = format!(
-                "re-plan: the fruit moved too far while the fixer held it (peduncle point \
-                 {shift_mm:.0} mm away, gripper approach {approach_err:.1} deg away)"
+                "{} re-plan: the fruit moved too far (peduncle point {shift_mm:.0} mm away, \
+                 approach {approach_err:.1} deg away)",
+                arm.name()
             );
             self.fail(why, now, out);
             return;
         }
-        // From where the gripper is (the old approach pose) along the new straight-in move.
-        let from = self.plan.gripper.approach;
-        self.gripper_stage = plan.gripper.phase(Phase::Stage).cloned().map(|mut t| {
+        // From where the arm is (the old approach pose) along the new straight-in move.
+        let from = self.plan.arm(arm).approach;
+        self.stage[arm as usize] = plan.arm(arm).phase(Phase::Stage).cloned().map(|mut t| {
             t.points[0].1 = from;
             t
         });
-        self.plan.gripper = plan.gripper;
+        match arm {
+            ArmId::Gripper => self.plan.gripper = plan.gripper,
+            ArmId::Fixer => {
+                self.plan.fixer = plan.fixer;
+                self.plan.peduncle_mm = plan.peduncle_mm;
+            }
+        }
         self.state = State::Next;
     }
 
     fn trajectory(&self, arm: ArmId, phase: Phase) -> Option<Trajectory> {
-        match (arm, phase, &self.gripper_stage) {
-            (ArmId::Gripper, Phase::Stage, Some(t)) => Some(t.clone()),
+        match (phase, &self.stage[arm as usize]) {
+            (Phase::Stage, Some(t)) => Some(t.clone()),
             _ => self.plan.arm(arm).phase(phase).cloned(),
         }
     }
@@ -621,7 +651,7 @@ impl Sequence {
                     self.state = State::Next;
                 }
             }
-            State::Replanning(deadline) => {
+            State::Replanning(_, deadline) => {
                 if now >= deadline {
                     self.fail("re-plan: no answer".into(), now, out);
                 }
@@ -676,9 +706,9 @@ impl Sequence {
                 };
             }
             Op::Wait(s) => self.state = State::Waiting(now.offset_secs(s)),
-            Op::Replan => {
-                out.push(Action::Replan);
-                self.state = State::Replanning(now.offset_secs(1.0));
+            Op::Replan(arm) => {
+                out.push(Action::Replan { start: self.start });
+                self.state = State::Replanning(arm, now.offset_secs(1.0));
             }
         }
     }

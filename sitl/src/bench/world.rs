@@ -278,7 +278,7 @@ impl Surroundings for Around<'_> {
         Some(why)
     }
 
-    fn replan(&mut self) -> Result<BimanualPlan, String> {
+    fn replan(&mut self, start: [Joints; 2]) -> Result<BimanualPlan, String> {
         let clock = self.vehicle.clock();
         let pose = self
             .vehicle
@@ -286,7 +286,7 @@ impl Surroundings for Around<'_> {
             .map_err(|e| format!("{e:#}"))?;
         let fruit_mm = self.mounting.to_arm(&pose, &self.target_ned) * 1000.0;
         self.planner
-            .plan(&fruit_mm, &pose.attitude, self.robot.homes())
+            .plan(&fruit_mm, &pose.attitude, start)
             .map_err(|e| format!("re-plan: {e}"))
     }
 
