@@ -157,7 +157,7 @@ harvest:
     joint_tolerance_deg: 2.0    # an arm phase is reached when every joint is this close
     tool_tolerance_deg: 3.0     # a tool step is reached this close to an opening or twist goal
     settle_s: 0.6               # s, allowed after a step's nominal end for its read-back to agree
-    # Re-plan the gripper from the latest vehicle pose before it stages (attitude and drift
-    # compensation); false only to measure what it gives.
+    # Correct each arm's move in from the latest vehicle pose just before it moves in
+    # (attitude and drift compensation); false only to measure what it gives.
     compensate: true
-    replan_max_shift_mm: 16     # a re-plan whose peduncle point moved farther is refused (the jaw's margin)
+    max_shift_mm: 16            # mm; the gripper's correction may find the fruit this far from where the fixer holds it (the jaw's margin)

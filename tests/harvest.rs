@@ -3,16 +3,24 @@
 
 use avoharvest::harvest::sequence::{Action, Feedback, Outcome, Sequence, SequenceConfig};
 use avoharvest::model::robot::{ArmId, Joints};
-use avoharvest::plan::{BimanualPlan, Phase, Planner, PlannerConfig};
+use avoharvest::plan::{BimanualPlan, Correction, Phase, Planner, PlannerConfig};
 use avoharvest::servo::arms::Tool;
 use avoharvest::time::Timestamp;
-use nalgebra::UnitQuaternion;
+use nalgebra::{UnitQuaternion, Vector3};
 use std::collections::{HashMap, VecDeque};
 use std::sync::OnceLock;
 
 struct Model {
     plan: BimanualPlan,
     home: [Joints; 2],
+    /// Each arm's correction (gripper, fixer) for the fruit where it was planned, and for it
+    /// moved 8 mm sideways.
+    same: [Correction; 2],
+    near: [Correction; 2],
+    /// The gripper's correction for the fruit moved 25 mm.
+    far: Correction,
+    /// The 8 mm move (arm frame, mm).
+    near_mm: Vector3<f64>,
 }
 
 /// One plan for the deepest fruit position the camera sees, made once for all tests.
@@ -28,10 +36,28 @@ fn model() -> &'static Model {
             v.robot.arm(ArmId::Fixer).home(),
         ];
         let fruit = v.workspace.best_visible().unwrap();
-        let plan = planner
-            .plan(&fruit, &UnitQuaternion::identity(), home)
-            .unwrap();
-        Model { plan, home }
+        let level = UnitQuaternion::identity();
+        let plan = planner.plan(&fruit, &level, home).unwrap();
+        // Where the arms stand when each corrects its move in: the fixer after both
+        // approached, the gripper with the fixer holding.
+        let standing = |arm: ArmId| match arm {
+            ArmId::Fixer => [plan.gripper.approach, plan.fixer.approach],
+            ArmId::Gripper => [plan.gripper.approach, plan.fixer.staging],
+        };
+        let correct = |arm: ArmId, d: Vector3<f64>| {
+            planner
+                .correct(arm, &plan, &(fruit + d), &level, standing(arm))
+                .unwrap()
+        };
+        let near_mm = Vector3::new(0.0, 8.0, 0.0);
+        Model {
+            same: ArmId::ALL.map(|a| correct(a, Vector3::zeros())),
+            near: ArmId::ALL.map(|a| correct(a, near_mm)),
+            far: correct(ArmId::Gripper, Vector3::new(0.0, 25.0, 0.0)),
+            near_mm,
+            plan,
+            home,
+        }
     })
 }
 
@@ -55,8 +81,9 @@ struct Arms {
     /// Read-backs of this arm fail from the n-th one on.
     dead_after: Option<(ArmId, usize)>,
     reads: usize,
-    /// What each re-plan answers, in order (the first plan when none is left).
-    replanned: VecDeque<BimanualPlan>,
+    /// What each correction answers, in order (the fruit where it was planned when none is
+    /// left).
+    corrections: VecDeque<Correction>,
 }
 
 impl Arms {
@@ -71,7 +98,7 @@ impl Arms {
             moves: [0; 2],
             dead_after: None,
             reads: 0,
-            replanned: VecDeque::new(),
+            corrections: VecDeque::new(),
         }
     }
 
@@ -167,8 +194,10 @@ fn run(cfg: SequenceConfig, arms: Arms, abort_at_step: Option<usize>) -> Run {
                     }
                     None
                 }
-                Action::Replan { .. } => Some(Feedback::Replanned(Box::new(
-                    arms.replanned.pop_front().unwrap_or_else(|| m.plan.clone()),
+                Action::Correct { arm, .. } => Some(Feedback::Corrected(Box::new(
+                    arms.corrections
+                        .pop_front()
+                        .unwrap_or_else(|| m.same[idx(arm)].clone()),
                 ))),
             };
             if let Some(fb) = fb {
@@ -278,15 +307,15 @@ fn a_full_harvest_runs_every_step_in_order_and_ends_home() {
         stage_t >= jaw + 0.3 + 0.2 - 1e-9,
         "jaw {jaw} s, gripper stage {stage_t} s"
     );
-    // Compensation re-plans twice: before the fixer moves in (from both approach poses) and
-    // before the gripper does (the fixer holding).
-    let replans: Vec<(f64, &Action)> = r
+    // Compensation corrects each arm's move in just before it: the fixer after both
+    // approached, the gripper with the fixer holding.
+    let corrections: Vec<(f64, &Action)> = r
         .actions
         .iter()
-        .filter(|(_, a)| matches!(a, Action::Replan { .. }))
+        .filter(|(_, a)| matches!(a, Action::Correct { .. }))
         .map(|(t, a)| (*t, a))
         .collect();
-    assert_eq!(replans.len(), 2, "{replans:?}");
+    assert_eq!(corrections.len(), 2, "{corrections:?}");
     let fixer_stage_t = r
         .steps
         .iter()
@@ -294,15 +323,29 @@ fn a_full_harvest_runs_every_step_in_order_and_ends_home() {
         .map(|(t, _)| *t)
         .unwrap();
     assert!(
-        replans[0].0 <= fixer_stage_t + 1e-9 && fixer_stage_t < jaw,
-        "{replans:?} {fixer_stage_t} {jaw} {:?}",
+        corrections[0].0 <= fixer_stage_t + 1e-9 && fixer_stage_t < jaw,
+        "{corrections:?} {fixer_stage_t} {jaw} {:?}",
         r.steps
     );
-    assert!(replans[1].0 > jaw && replans[1].0 <= stage_t);
-    // Both from where the arms stood when the plan was made: the planner's choices stay.
+    assert!(corrections[1].0 > jaw && corrections[1].0 <= stage_t);
     let m = model();
-    for (_, a) in &replans {
-        assert_eq!(**a, Action::Replan { start: m.home });
+    match (corrections[0].1, corrections[1].1) {
+        (
+            Action::Correct {
+                arm: ArmId::Fixer,
+                standing: f,
+                ..
+            },
+            Action::Correct {
+                arm: ArmId::Gripper,
+                standing: g,
+                ..
+            },
+        ) => {
+            assert_eq!(*f, [m.plan.gripper.approach, m.plan.fixer.approach]);
+            assert_eq!(*g, [m.plan.gripper.approach, m.plan.fixer.staging]);
+        }
+        other => panic!("{other:?}"),
     }
     // One servo command per trajectory segment, never a longer time than the plan's.
     let plan_s = model().plan.duration_s;
@@ -320,7 +363,7 @@ fn without_compensation_nothing_is_re_planned() {
     assert!(!r
         .actions
         .iter()
-        .any(|(_, a)| matches!(a, Action::Replan { .. })));
+        .any(|(_, a)| matches!(a, Action::Correct { .. })));
 }
 
 #[test]
@@ -397,38 +440,54 @@ fn a_servo_that_stops_answering_ends_the_sequence_safely_and_says_so() {
     assert!(r.actions.iter().any(|(_, a)| *a == Action::StopAll));
 }
 
-#[test]
-fn a_re_plan_reaching_the_same_peduncle_point_with_other_fixer_joints_is_taken() {
-    let m = model();
-    let mut other = m.plan.clone();
-    // Another redundant solution of the fixer for the same grasp point: only where the jaw
-    // holds matters, not with which joints.
-    let mut q = other.fixer.staging.to_vec();
-    q[0] += 0.3;
-    other.fixer.staging = Joints::from_slice(&q).unwrap();
-    let mut arms = Arms::new(m.home);
-    // The fixer's own re-plan keeps its joints; the gripper's comes with other fixer joints.
-    arms.replanned = [m.plan.clone(), other].into();
-    let r = run(SequenceConfig::default(), arms, None);
-    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
+/// The last joints commanded to `arm` before the step named `before` started.
+fn last_command_before(r: &Run, arm: ArmId, before: &str) -> Joints {
+    let t = r
+        .steps
+        .iter()
+        .find(|(_, s)| s == before)
+        .map(|(t, _)| *t)
+        .unwrap();
+    r.actions
+        .iter()
+        .filter(|(ta, _)| *ta < t + 1e-9)
+        .filter_map(|(_, a)| match a {
+            Action::MoveArm { arm: x, joints, .. } if *x == arm => Some(*joints),
+            _ => None,
+        })
+        .last()
+        .unwrap()
 }
 
 #[test]
-fn a_re_plan_that_moved_the_peduncle_point_fails_the_harvest_and_stows() {
+fn corrections_re_stage_both_arms_on_a_fruit_that_moved_and_come_back_out() {
     let m = model();
-    let mut moved = m.plan.clone();
-    moved.peduncle_mm.y += 25.0;
     let mut arms = Arms::new(m.home);
-    // The fixer re-aims at the first plan's peduncle point and holds it there; the gripper's
-    // re-plan then finds the peduncle point 25 mm away.
-    arms.replanned = [m.plan.clone(), moved].into();
+    arms.corrections = [m.near[1].clone(), m.near[0].clone()].into();
+    let r = run(SequenceConfig::default(), arms, None);
+    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
+    // Each arm staged where its correction put it: on the moved fruit, not the planned one.
+    let fixer = last_command_before(&r, ArmId::Fixer, "Jaw to 50 deg");
+    assert_eq!(fixer, m.near[1].staging);
+    let gripper = last_command_before(&r, ArmId::Gripper, "Fingers to 80 deg");
+    assert_eq!(gripper, m.near[0].staging);
+    let moved = m.near[0].staging_mm - m.plan.gripper.staging_mm;
+    assert!((moved - m.near_mm).norm() < 1.0, "{moved:?}");
+    // Out again to where each waited, then the plan's own later phases: both end home.
+    assert_home(&r);
+}
+
+#[test]
+fn a_fruit_that_moved_away_from_the_held_peduncle_fails_the_harvest_and_stows() {
+    let m = model();
+    let mut arms = Arms::new(m.home);
+    // The fixer holds the peduncle where the fruit was; the gripper's correction then finds
+    // the fruit 25 mm away.
+    arms.corrections = [m.same[1].clone(), m.far.clone()].into();
     let r = run(SequenceConfig::default(), arms, None);
     match &r.outcome {
         Outcome::Failed { why, stowed } => {
-            assert!(
-                why.contains("moved too far") && why.contains("25 mm"),
-                "{why}"
-            );
+            assert!(why.contains("moved 25 mm"), "{why}");
             assert!(stowed);
         }
         o => panic!("{o:?}"),

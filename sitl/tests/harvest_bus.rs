@@ -6,7 +6,7 @@ use avoharvest::harvest::runner::{self, Surroundings};
 use avoharvest::harvest::sequence::{Outcome, Sequence, SequenceConfig};
 use avoharvest::model::frames::Mounting;
 use avoharvest::model::robot::{ArmId, Joints};
-use avoharvest::plan::{BimanualPlan, Planner, PlannerConfig};
+use avoharvest::plan::{BimanualPlan, Correction, Planner, PlannerConfig};
 use avoharvest::servo::arms::{ArmActuator, ServoArms};
 use avoharvest::servo::map::ServoMap;
 use avoharvest::servo::ServoBus;
@@ -16,24 +16,33 @@ use nalgebra::UnitQuaternion;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// The world around the arms in this test: a plan to hand out again, an abort after a given
+/// The world around the arms in this test: the planner to correct the moves in with, an abort after a given
 /// number of looks, and a clock that moves 10 ms a look.
-struct Around {
-    plan: BimanualPlan,
+struct Around<'a> {
+    planner: &'a Planner<'a>,
     clock: SimClock,
     looks: usize,
     abort_after: Option<usize>,
 }
 
-impl Surroundings for Around {
+impl Surroundings for Around<'_> {
     fn stop_reason(&mut self) -> Option<String> {
         self.looks += 1;
         self.abort_after
             .filter(|n| self.looks > *n)
             .map(|_| "operator abort".to_string())
     }
-    fn replan(&mut self, _start: [Joints; 2]) -> Result<BimanualPlan, String> {
-        Ok(self.plan.clone())
+    fn correct(
+        &mut self,
+        arm: ArmId,
+        plan: &BimanualPlan,
+        standing: [Joints; 2],
+    ) -> Result<Correction, String> {
+        // The vehicle stands still here: the fruit is where it was planned.
+        let fruit = plan.gripper.staging_mm;
+        self.planner
+            .correct(arm, plan, &fruit, &UnitQuaternion::identity(), standing)
+            .map_err(|e| e.to_string())
     }
     fn pace(&mut self) {
         self.clock.advance(Duration::from_millis(10));
@@ -64,9 +73,9 @@ fn harvest(abort_after: Option<usize>) -> (Outcome, Vec<(f64, f64)>) {
     let plan = planner
         .plan(&fruit, &UnitQuaternion::identity(), home)
         .unwrap();
-    let mut seq = Sequence::new(plan.clone(), SequenceConfig::default(), clock.now()).unwrap();
+    let mut seq = Sequence::new(plan, SequenceConfig::default(), clock.now()).unwrap();
     let mut around = Around {
-        plan,
+        planner: &planner,
         clock: clock.clone(),
         looks: 0,
         abort_after,

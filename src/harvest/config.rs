@@ -107,12 +107,12 @@ pub struct SequenceSettings {
     pub tool_tolerance_deg: f64,
     /// Time allowed after a step's nominal end for its read-back to agree (s).
     pub settle_s: f64,
-    /// Re-plan the gripper from the latest vehicle pose before it stages (attitude and drift
-    /// compensation); off only to measure what it gives.
+    /// Correct each arm's move in from the latest vehicle pose just before it moves in
+    /// (attitude and drift compensation); off only to measure what it gives.
     pub compensate: bool,
-    /// A re-plan whose peduncle grasp point moved farther than this from the held one is
-    /// refused (mm).
-    pub replan_max_shift_mm: f64,
+    /// A gripper correction whose peduncle grasp point moved farther than this from the held
+    /// one is refused (mm).
+    pub max_shift_mm: f64,
 }
 
 impl From<&HarvestConfig> for PlannerConfig {
@@ -160,7 +160,7 @@ impl From<&HarvestConfig> for SequenceConfig {
             tool_tolerance_deg: s.tool_tolerance_deg,
             settle_s: s.settle_s,
             compensate: s.compensate,
-            replan_max_shift_mm: s.replan_max_shift_mm,
+            max_shift_mm: s.max_shift_mm,
         }
     }
 }
@@ -370,8 +370,8 @@ impl SequenceSettings {
         );
         v.positive(&k("settle_s"), self.settle_s, "0.6 is usual");
         v.positive(
-            &k("replan_max_shift_mm"),
-            self.replan_max_shift_mm,
+            &k("max_shift_mm"),
+            self.max_shift_mm,
             "16 (the jaw's margin on the peduncle) is usual",
         );
     }

@@ -2,13 +2,13 @@
 //! servo bus. Blocking (the bus is), so it runs on a thread of its own, never on the async
 //! runtime.
 //!
-//! In: the sequence, the arms ([`ArmActuator`]), the clock, a re-planner (the fruit
+//! In: the sequence, the arms ([`ArmActuator`]), the clock, a corrector (the fruit
 //! re-expressed from the latest vehicle pose) and a stop check (the link's safety state, the
 //! hover guard, the operator). Out: the [`Outcome`], after every action was carried out.
 
 use crate::harvest::sequence::{Action, Feedback, Outcome, Sequence};
-use crate::model::robot::Joints;
-use crate::plan::BimanualPlan;
+use crate::model::robot::{ArmId, Joints};
+use crate::plan::{BimanualPlan, Correction};
 use crate::servo::arms::ArmActuator;
 use crate::time::Clock;
 
@@ -16,9 +16,14 @@ use crate::time::Clock;
 pub trait Surroundings {
     /// A reason to stop now (abort, link lost, takeover, battery, hover drift), if any.
     fn stop_reason(&mut self) -> Option<String>;
-    /// A fresh plan for the same fruit from the latest vehicle pose, planned from the arms at
-    /// `start` (gripper, fixer; see [`Action::Replan`]).
-    fn replan(&mut self, start: [Joints; 2]) -> Result<BimanualPlan, String>;
+    /// `arm`'s move in of `plan`, corrected for the fruit re-expressed from the latest vehicle
+    /// pose, with the arms standing at `standing` (gripper, fixer; see [`Action::Correct`]).
+    fn correct(
+        &mut self,
+        arm: ArmId,
+        plan: &BimanualPlan,
+        standing: [Joints; 2],
+    ) -> Result<Correction, String>;
     /// Lets time pass between two looks at the sequence (sleeps on the real clock; advances
     /// a simulated one).
     fn pace(&mut self);
@@ -86,8 +91,12 @@ fn carry_out(
             }
             None
         }
-        Action::Replan { start } => Some(match around.replan(start) {
-            Ok(p) => Feedback::Replanned(Box::new(p)),
+        Action::Correct {
+            arm,
+            plan,
+            standing,
+        } => Some(match around.correct(arm, &plan, standing) {
+            Ok(c) => Feedback::Corrected(Box::new(c)),
             Err(e) => Feedback::Error(e),
         }),
     }

@@ -5,8 +5,8 @@
 //! and goes home.
 //!
 //! In: a [`BimanualPlan`], the time ([`Sequence::tick`]), what the runner observed
-//! ([`Feedback`]: read-backs, a re-plan, a servo error) and aborts. Out: [`Action`]s for the
-//! runner (one servo command per trajectory segment, read-backs, stop, re-plan) and, at the
+//! ([`Feedback`]: read-backs, a corrected move, a servo error) and aborts. Out: [`Action`]s for
+//! the runner (one servo command per trajectory segment, read-backs, stop, corrections) and, at the
 //! end, an [`Outcome`]. Nothing here touches a servo or reads a clock, so every step and every
 //! abort is tested by feeding inputs.
 //!
@@ -24,7 +24,7 @@
 use std::collections::VecDeque;
 
 use crate::model::robot::{ArmId, Joints};
-use crate::plan::{BimanualPlan, Phase, Trajectory};
+use crate::plan::{BimanualPlan, Correction, Phase, Trajectory};
 use crate::servo::arms::Tool;
 use crate::time::Timestamp;
 
@@ -53,13 +53,13 @@ pub struct SequenceConfig {
     pub tool_tolerance_deg: f64,
     /// Time allowed after a step's nominal end for its read-back to agree (s).
     pub settle_s: f64,
-    /// Re-plan the gripper from the latest vehicle pose before it moves in (attitude and
-    /// drift compensation; off only to measure what it gives).
+    /// Correct each arm's move in from the latest vehicle pose just before it moves in
+    /// (attitude and drift compensation; off only to measure what it gives).
     pub compensate: bool,
-    /// A re-plan whose peduncle grasp point moved farther than this from the held one is
-    /// refused (mm): the fruit is no longer where the jaw holds it. The jaw's own margin on
+    /// A gripper correction whose peduncle grasp point moved farther than this from the held
+    /// one is refused (mm): the fruit is no longer where the jaw holds it. The jaw's own margin on
     /// the peduncle is 16 mm (the simulator's model of a 40 mm jaw on an 8 mm stem).
-    pub replan_max_shift_mm: f64,
+    pub max_shift_mm: f64,
 }
 
 impl Default for SequenceConfig {
@@ -75,7 +75,7 @@ impl Default for SequenceConfig {
             tool_tolerance_deg: 3.0,
             settle_s: 0.6,
             compensate: true,
-            replan_max_shift_mm: 16.0,
+            max_shift_mm: 16.0,
         }
     }
 }
@@ -107,14 +107,16 @@ pub enum Action {
     ReadTool(Tool),
     /// Stop every servo where it is.
     StopAll,
-    /// Re-express the fruit in the arm frame with the latest vehicle pose and plan again from
-    /// `start` (gripper, fixer); answer with [`Feedback::Replanned`] or [`Feedback::Error`].
-    Replan {
-        /// Where the arms stood when the first plan was made: planning from the same start
-        /// keeps the planner's choices (IK branches, the redundant fixer's posture) where the
-        /// first plan made them, so the new approach and staging are a small correction of
-        /// the old ones, from which the arm then moves straight in.
-        start: [Joints; 2],
+    /// Re-express the fruit in the arm frame with the latest vehicle pose and correct `arm`'s
+    /// move in ([`crate::plan::Planner::correct`]); answer with [`Feedback::Corrected`] or
+    /// [`Feedback::Error`].
+    Correct {
+        /// The arm about to move in.
+        arm: ArmId,
+        /// The plan being run.
+        plan: Box<BimanualPlan>,
+        /// Where the arms stand (gripper, fixer): the ends of the moves verified so far.
+        standing: [Joints; 2],
     },
 }
 
@@ -125,9 +127,9 @@ pub enum Feedback {
     Arm(ArmId, Joints),
     /// A tool's angle (deg).
     Tool(Tool, f64),
-    /// A fresh plan from the latest vehicle pose.
-    Replanned(Box<BimanualPlan>),
-    /// An action failed (a servo that does not answer, a re-plan that found the fruit out of
+    /// An arm's move in, corrected from the latest vehicle pose.
+    Corrected(Box<Correction>),
+    /// An action failed (a servo that does not answer, a correction that found the fruit out of
     /// reach): the sequence fails safe.
     Error(String),
 }
@@ -172,8 +174,8 @@ enum Op {
         closing: bool,
     },
     Wait(f64),
-    /// Re-plan this arm's move in, from where it waits.
-    Replan(ArmId),
+    /// Correct this arm's move in, from where it waits.
+    Correct(ArmId),
 }
 
 impl Op {
@@ -183,7 +185,7 @@ impl Op {
             Op::Undo(a, _) => format!("{} back", a.name()),
             Op::Tool { tool, deg, .. } => format!("{tool:?} to {deg:.0} deg"),
             Op::Wait(s) => format!("wait {s:.2} s"),
-            Op::Replan(a) => format!("{} re-plan", a.name()),
+            Op::Correct(a) => format!("{} correction", a.name()),
         }
     }
 }
@@ -216,7 +218,7 @@ enum State {
         next_poll: Timestamp,
     },
     Waiting(Timestamp),
-    Replanning(ArmId, Timestamp),
+    Correcting(ArmId, Timestamp),
     Finished,
 }
 
@@ -233,8 +235,8 @@ pub struct Sequence {
     plan: BimanualPlan,
     ops: VecDeque<Op>,
     state: State,
-    /// Each arm's straight-in move after a re-plan, from where it waits (gripper, fixer).
-    stage: [Option<Trajectory>; 2],
+    /// Each arm's corrected moves in and back out (gripper, fixer).
+    corrected: [Option<Correction>; 2],
     /// Where the arms stood when the plan was made (gripper, fixer).
     start: [Joints; 2],
     /// Arm moves made so far (the part actually run), for unwinding.
@@ -310,7 +312,7 @@ impl Sequence {
                     // where the vehicle is now.
                     ops.push_back(Op::Wait(cfg.fix_delay_s));
                     if cfg.compensate {
-                        ops.push_back(Op::Replan(ArmId::Gripper));
+                        ops.push_back(Op::Correct(ArmId::Gripper));
                     }
                     ops.push_back(Op::Arm(step.arm, step.phase));
                     ops.push_back(close(Tool::Fingers, cfg.fingers_closed_deg));
@@ -320,7 +322,7 @@ impl Sequence {
                     // The fruit hangs still in the world while the vehicle moves: the fixer
                     // too moves in from where the vehicle is now.
                     if cfg.compensate {
-                        ops.push_back(Op::Replan(ArmId::Fixer));
+                        ops.push_back(Op::Correct(ArmId::Fixer));
                     }
                     ops.push_back(Op::Arm(step.arm, step.phase));
                     ops.push_back(close(Tool::Jaw, cfg.jaw_closed_deg));
@@ -342,7 +344,7 @@ impl Sequence {
             plan,
             ops,
             state: State::Next,
-            stage: [None, None],
+            corrected: [None, None],
             start,
             done: Vec::new(),
             ending: None,
@@ -427,8 +429,8 @@ impl Sequence {
                     self.fail(why, now, &mut out);
                 }
             }
-            (Feedback::Replanned(plan), State::Replanning(arm, _)) => {
-                self.take_plan(arm, *plan, now, &mut out);
+            (Feedback::Corrected(c), State::Correcting(arm, _)) => {
+                self.take_correction(arm, *c, now, &mut out);
             }
             // A late answer to something no longer asked: nothing to do.
             _ => {}
@@ -458,7 +460,7 @@ impl Sequence {
             State::Moving(m) => format!("{} move", m.arm.name()),
             State::VerifyArm { arm, .. } => format!("{} move", arm.name()),
             State::VerifyTool { tool, .. } => format!("{tool:?}"),
-            State::Replanning(arm, _) => format!("{} re-plan", arm.name()),
+            State::Correcting(arm, _) => format!("{} correction", arm.name()),
             _ => "sequence".into(),
         }
     }
@@ -527,47 +529,49 @@ impl Sequence {
         });
     }
 
-    /// Takes `arm`'s part of a fresh plan, made with the fruit re-expressed from the latest
-    /// vehicle pose, for its move in.
-    fn take_plan(&mut self, arm: ArmId, plan: BimanualPlan, now: Timestamp, out: &mut Vec<Action>) {
-        // The arm waits at its approach pose: the new plan is usable only if it approaches
-        // from there too (the fruit moved in the arm frame by little).
-        let (_, approach_err) =
-            max_error_deg(&plan.arm(arm).approach, &self.plan.arm(arm).approach);
-        let limit = self.cfg.joint_tolerance_deg * 5.0;
-        // Once the fixer holds, the gripper's plan must also grasp the peduncle where the jaw
-        // holds it (measured in space: the fixer is redundant, so a nearby target may be
-        // reached with quite different joints).
-        let shift_mm = (plan.peduncle_mm - self.plan.peduncle_mm).norm();
-        let held_moved = arm == ArmId::Gripper && shift_mm > self.cfg.replan_max_shift_mm;
-        if held_moved || approach_err > limit {
+    /// Takes `arm`'s corrected moves.
+    fn take_correction(
+        &mut self,
+        arm: ArmId,
+        c: Correction,
+        now: Timestamp,
+        out: &mut Vec<Action>,
+    ) {
+        // Once the fixer holds, the gripper's correction must grasp the fruit whose peduncle
+        // the jaw holds (measured in space: where the peduncle point moved).
+        let shift_mm = (c.peduncle_mm - self.plan.peduncle_mm).norm();
+        if arm == ArmId::Gripper && shift_mm > self.cfg.max_shift_mm {
             let why = format!(
-                "{} re-plan: the fruit moved too far (peduncle point {shift_mm:.0} mm away, \
-                 approach {approach_err:.1} deg away)",
-                arm.name()
+                "gripper correction: the fruit moved {shift_mm:.0} mm from where the fixer holds \
+                 its peduncle (at most {:.0} mm)",
+                self.cfg.max_shift_mm
             );
             self.fail(why, now, out);
             return;
         }
-        // From where the arm is (the old approach pose) along the new straight-in move.
-        let from = self.plan.arm(arm).approach;
-        self.stage[arm as usize] = plan.arm(arm).phase(Phase::Stage).cloned().map(|mut t| {
-            t.points[0].1 = from;
-            t
-        });
-        match arm {
-            ArmId::Gripper => self.plan.gripper = plan.gripper,
-            ArmId::Fixer => {
-                self.plan.fixer = plan.fixer;
-                self.plan.peduncle_mm = plan.peduncle_mm;
-            }
+        if arm == ArmId::Fixer {
+            self.plan.peduncle_mm = c.peduncle_mm;
         }
+        self.corrected[arm as usize] = Some(c);
         self.state = State::Next;
     }
 
+    /// Where the arms stand: the end of each arm's last move run, else where they stood when
+    /// the plan was made.
+    fn standing(&self) -> [Joints; 2] {
+        let mut q = self.start;
+        for (arm, t) in &self.done {
+            if let Some((_, end)) = t.points.last() {
+                q[*arm as usize] = *end;
+            }
+        }
+        q
+    }
+
     fn trajectory(&self, arm: ArmId, phase: Phase) -> Option<Trajectory> {
-        match (phase, &self.stage[arm as usize]) {
-            (Phase::Stage, Some(t)) => Some(t.clone()),
+        match (phase, &self.corrected[arm as usize]) {
+            (Phase::Stage, Some(c)) => Some(c.stage.clone()),
+            (Phase::Retreat, Some(c)) => Some(c.retreat.clone()),
             _ => self.plan.arm(arm).phase(phase).cloned(),
         }
     }
@@ -651,9 +655,9 @@ impl Sequence {
                     self.state = State::Next;
                 }
             }
-            State::Replanning(_, deadline) => {
+            State::Correcting(_, deadline) => {
                 if now >= deadline {
-                    self.fail("re-plan: no answer".into(), now, out);
+                    self.fail("correction: no answer".into(), now, out);
                 }
             }
         }
@@ -706,9 +710,13 @@ impl Sequence {
                 };
             }
             Op::Wait(s) => self.state = State::Waiting(now.offset_secs(s)),
-            Op::Replan(arm) => {
-                out.push(Action::Replan { start: self.start });
-                self.state = State::Replanning(arm, now.offset_secs(1.0));
+            Op::Correct(arm) => {
+                out.push(Action::Correct {
+                    arm,
+                    plan: Box::new(self.plan.clone()),
+                    standing: self.standing(),
+                });
+                self.state = State::Correcting(arm, now.offset_secs(1.0));
             }
         }
     }

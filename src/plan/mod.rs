@@ -32,6 +32,7 @@
 //! overlap them. The schedule's pauses are nominal, for the cycle-time estimate only.
 //! Each trajectory segment is one servo command: all joints of the arm arrive together.
 
+mod correct;
 mod reposition;
 mod roadmap;
 pub mod sweep;
@@ -43,6 +44,7 @@ use crate::model::frames::Mounting;
 use crate::model::kinematics::Unreachable;
 use crate::model::robot::{ArmId, Infeasible, Joints, Robot};
 use crate::model::workspace::WorkspaceMap;
+pub use correct::Correction;
 use roadmap::Roadmap;
 use sweep::Sweep;
 pub use sweep::{Contact, Hit};

@@ -435,7 +435,6 @@ impl Rig<'_> {
             vehicle: self.vehicle,
             judge: &mut judge,
             planner: &self.planner,
-            robot: &self.v.robot,
             mounting: &self.mounting,
             target_ned: self.mounting.to_ned(&est, &target_arm_m),
             guard,

@@ -9,8 +9,8 @@ use avoharvest::harvest::runner::Surroundings;
 use avoharvest::link::driver::LinkHandle;
 use avoharvest::model::camera::Camera;
 use avoharvest::model::frames::Mounting;
-use avoharvest::model::robot::{Joints, Robot};
-use avoharvest::plan::{BimanualPlan, Planner};
+use avoharvest::model::robot::{ArmId, Joints};
+use avoharvest::plan::{BimanualPlan, Correction, Planner};
 use avoharvest::servo::map::{Joint, ServoMap};
 use avoharvest::time::{SharedClock, SimClock, Timestamp};
 use nalgebra::{Isometry3, IsometryMatrix3, Point3, Translation3, UnitQuaternion, Vector3};
@@ -234,8 +234,6 @@ pub struct Around<'a> {
     pub judge: &'a mut Judge,
     /// The companion's planner.
     pub planner: &'a Planner<'a>,
-    /// The robot (for its home poses).
-    pub robot: &'a Robot,
     /// The arm-to-body mounting.
     pub mounting: &'a Mounting,
     /// The chosen fruit, fixed in local NED where perception put it (m).
@@ -278,7 +276,12 @@ impl Surroundings for Around<'_> {
         Some(why)
     }
 
-    fn replan(&mut self, start: [Joints; 2]) -> Result<BimanualPlan, String> {
+    fn correct(
+        &mut self,
+        arm: ArmId,
+        plan: &BimanualPlan,
+        standing: [Joints; 2],
+    ) -> Result<Correction, String> {
         let clock = self.vehicle.clock();
         let pose = self
             .vehicle
@@ -286,8 +289,8 @@ impl Surroundings for Around<'_> {
             .map_err(|e| format!("{e:#}"))?;
         let fruit_mm = self.mounting.to_arm(&pose, &self.target_ned) * 1000.0;
         self.planner
-            .plan(&fruit_mm, &pose.attitude, start)
-            .map_err(|e| format!("re-plan: {e}"))
+            .correct(arm, plan, &fruit_mm, &pose.attitude, standing)
+            .map_err(|e| format!("{} correction: {e}", arm.name()))
     }
 
     fn pace(&mut self) {
