@@ -507,6 +507,13 @@ fn perceive(config: Option<PathBuf>, a: &PerceiveArgs) -> Result<()> {
                     "position_arm_m": r3(&f.position_arm_m),
                     "euler_rad": f.pose.euler_rad,
                     "feasible": f.feasible,
+                    "peduncle": match &f.peduncle {
+                        Ok(p) => json!({
+                            "grasp_cam_m": r3(&p.grasp_m),
+                            "grasp_arm_m": f.peduncle_arm_m.as_ref().map(r3),
+                        }),
+                        Err(e) => json!({"reason": e.to_string()}),
+                    },
                 })
             })
             .collect();

@@ -1,10 +1,12 @@
 //! From detector instances and the aligned depth image to located fruits: a pose per mask in
 //! the camera frame, the same point in the arm frame, whether the arms could harvest it
-//! there, closest first (paper, Section III-B: the closest candidate is picked). Pure.
+//! there, the peduncle grasp point seen above it when its stem is visible, closest first
+//! (paper, Section III-B: the closest candidate is picked). Pure.
 
 use nalgebra::Point3;
 
 use super::detector::Instance;
+use super::peduncle::{self, Peduncle, PeduncleError, PeduncleSearch};
 use super::pose::{estimate, FruitPose, PoseSettings, Roi};
 use crate::model::camera::Camera;
 use crate::model::workspace::WorkspaceMap;
@@ -28,6 +30,11 @@ pub struct Fruit {
     pub position_arm_m: Point3<f64>,
     /// Inside the task-feasible workspace (both arms reach it, collision free).
     pub feasible: bool,
+    /// Its stem as seen in the depth image (camera frame), or why it was not found.
+    pub peduncle: Result<Peduncle, PeduncleError>,
+    /// The fixer's grasp point on the seen stem in the arm base frame (m); `None` when the
+    /// stem was not found (the paper's "straight up from the centre" is the fallback then).
+    pub peduncle_arm_m: Option<Point3<f64>>,
 }
 
 /// What happened to each detection: a fruit, or why there is no pose for it.
@@ -49,7 +56,8 @@ fn roi(b: &[f32; 4]) -> Roi {
     ]))
 }
 
-/// Poses for every instance; `depth` is Z16 aligned to colour with `depth_scale` m per unit.
+/// Poses (and stems, see [`peduncle`]) for every instance; `depth` is Z16 aligned to colour
+/// with `depth_scale` m per unit.
 pub fn locate(
     instances: &[Instance],
     depth: &[u16],
@@ -57,6 +65,7 @@ pub fn locate(
     camera: &Camera,
     workspace: &WorkspaceMap,
     s: &PoseSettings,
+    stem: &PeduncleSearch,
 ) -> Located {
     let mut out = Located::default();
     for (i, inst) in instances.iter().enumerate() {
@@ -74,6 +83,8 @@ pub fn locate(
                 let feasible = workspace
                     .query(&(arm * 1000.0))
                     .is_some_and(|c| c.task_feasible());
+                let ped = peduncle::for_instance(inst, depth, depth_scale, camera, &pose, stem);
+                let peduncle_arm_m = ped.as_ref().ok().map(|p| camera.cam_to_arm * p.grasp_m);
                 out.fruits.push(Fruit {
                     instance: i,
                     score: d.score,
@@ -83,6 +94,8 @@ pub fn locate(
                     pose,
                     position_arm_m: arm,
                     feasible,
+                    peduncle: ped,
+                    peduncle_arm_m,
                 });
             }
             Err(e) => out.rejected.push((d.bbox, e.to_string())),
@@ -171,6 +184,10 @@ mod tests {
             &cam,
             &ws,
             &PoseSettings::default(),
+            &PeduncleSearch {
+                up_arm: robot.up,
+                settings: Default::default(),
+            },
         );
         assert_eq!(out.fruits.len(), 2);
         assert_eq!(out.rejected.len(), 1, "{:?}", out.rejected);
@@ -189,5 +206,7 @@ mod tests {
         );
         assert!(!b.feasible, "1.5 m ahead is out of reach");
         assert!(a.mask_area_px > 1000);
+        // Bare spheres: no stem above them.
+        assert!(a.peduncle.is_err() && a.peduncle_arm_m.is_none());
     }
 }

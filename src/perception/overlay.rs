@@ -128,6 +128,8 @@ mod tests {
             },
             position_arm_m: c,
             feasible: true,
+            peduncle: Err(crate::perception::peduncle::PeduncleError::TooFewPoints(0)),
+            peduncle_arm_m: None,
         };
         let img = draw(&rgb, &cam, &[inst], std::slice::from_ref(&fruit)).unwrap();
         assert_eq!(img.dimensions(), (w as u32, h as u32));

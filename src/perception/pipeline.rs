@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use super::detector::{Detector, DetectorError, Instance};
 use super::fruits::{locate, Located};
+use super::peduncle::PeduncleSearch;
 use super::pose::PoseSettings;
 use super::source::RgbdFrame;
 use crate::model::camera::Camera;
@@ -49,6 +50,8 @@ pub struct Pipeline {
     pub workspace: WorkspaceMap,
     /// Point-cloud settings.
     pub pose: PoseSettings,
+    /// Up and the settings of the stem search above each fruit.
+    pub peduncle: PeduncleSearch,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -57,13 +60,17 @@ fn ms(t: Instant) -> f64 {
 
 impl Pipeline {
     /// The pipeline for a validated configuration: its camera and workspace, default
-    /// point-cloud settings.
+    /// point-cloud and stem-search settings, up as in level hover.
     pub fn new(detector: Detector, v: Validated) -> Self {
         Self {
             detector,
             camera: Camera::new(&v.config.camera),
             workspace: v.workspace,
             pose: PoseSettings::default(),
+            peduncle: PeduncleSearch {
+                up_arm: v.robot.up,
+                settings: Default::default(),
+            },
         }
     }
 
@@ -98,6 +105,7 @@ impl Pipeline {
             &camera,
             &self.workspace,
             &self.pose,
+            &self.peduncle,
         );
         let pose = ms(t);
         Ok(Perceived {
