@@ -356,8 +356,10 @@ async fn main() -> Result<()> {
                 None => avoharvest::perception::detector::Detector::builtin(settings)?,
             };
             let pipeline = avoharvest::perception::pipeline::Pipeline::new(detector, v.clone());
-            let mut sequence = avoharvest::harvest::sequence::SequenceConfig::default();
-            sequence.compensate = !no_compensation;
+            let sequence = avoharvest::harvest::sequence::SequenceConfig {
+                compensate: !no_compensation,
+                ..Default::default()
+            };
             let cfg = avoharvest_sitl::bench::BenchConfig {
                 seed,
                 trials,
