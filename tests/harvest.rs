@@ -45,8 +45,9 @@ fn model() -> &'static Model {
             ArmId::Gripper => [plan.gripper.approach, plan.fixer.staging],
         };
         let correct = |arm: ArmId, d: Vector3<f64>| {
+            let ped = planner.peduncle_rule(&(fruit + d), &level);
             planner
-                .correct(arm, &plan, &(fruit + d), &level, standing(arm))
+                .correct(arm, &plan, &(fruit + d), &ped, &level, standing(arm))
                 .unwrap()
         };
         let near_mm = Vector3::new(0.0, 8.0, 0.0);

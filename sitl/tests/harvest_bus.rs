@@ -39,9 +39,9 @@ impl Surroundings for Around<'_> {
         standing: [Joints; 2],
     ) -> Result<Correction, String> {
         // The vehicle stands still here: the fruit is where it was planned.
-        let fruit = plan.gripper.staging_mm;
+        let (fruit, peduncle) = (plan.gripper.staging_mm, plan.peduncle_mm);
         self.planner
-            .correct(arm, plan, &fruit, &UnitQuaternion::identity(), standing)
+            .correct(arm, plan, &fruit, &peduncle, &UnitQuaternion::identity(), standing)
             .map_err(|e| e.to_string())
     }
     fn pace(&mut self) {

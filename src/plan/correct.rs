@@ -32,19 +32,21 @@ pub struct Correction {
 }
 
 impl Planner<'_> {
-    /// Re-stages arm `id` of `plan` on the fruit now centred at `fruit_mm` (arm frame) with
-    /// the vehicle at `attitude`, the arms standing at `standing` (gripper, fixer): `id` at its
-    /// approach pose, the other wherever the plan has it meanwhile.
+    /// Re-stages arm `id` of `plan` on the fruit now centred at `fruit_mm` with its peduncle
+    /// grasp point at `peduncle_mm` (arm frame; [`Planner::peduncle_rule`] where the stem was
+    /// not seen) and the vehicle at `attitude`, the arms standing at `standing` (gripper,
+    /// fixer): `id` at its approach pose, the other wherever the plan has it meanwhile.
     pub fn correct(
         &self,
         id: ArmId,
         plan: &BimanualPlan,
         fruit_mm: &Point3<f64>,
+        peduncle_mm: &Point3<f64>,
         attitude: &UnitQuaternion<f64>,
         standing: [Joints; 2],
     ) -> Result<Correction, Why> {
         let up = self.up_arm(attitude);
-        let peduncle_mm = fruit_mm + up * self.robot.peduncle_offset_mm;
+        let peduncle_mm = *peduncle_mm;
         let target = match id {
             ArmId::Gripper => *fruit_mm,
             ArmId::Fixer => peduncle_mm,

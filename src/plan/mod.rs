@@ -414,15 +414,42 @@ impl<'a> Planner<'a> {
         attitude: &UnitQuaternion<f64>,
         current: [Joints; 2],
     ) -> Result<BimanualPlan, Box<NotFeasible>> {
+        let ped = self.peduncle_rule(fruit_mm, attitude);
+        self.plan_grasp(fruit_mm, &ped, attitude, current)
+    }
+
+    /// As [`Planner::plan`], with the fixer's grasp point given (`peduncle_mm`, arm frame:
+    /// where perception saw the stem) instead of the paper's rule.
+    pub fn plan_grasp(
+        &self,
+        fruit_mm: &Point3<f64>,
+        peduncle_mm: &Point3<f64>,
+        attitude: &UnitQuaternion<f64>,
+        current: [Joints; 2],
+    ) -> Result<BimanualPlan, Box<NotFeasible>> {
         let up = self.up_arm(attitude);
-        self.plan_here(fruit_mm, &up, current)
-            .map_err(|reason| Box::new(self.not_feasible(reason, fruit_mm, &up, current)))
+        let offset = peduncle_mm - fruit_mm;
+        self.plan_here(fruit_mm, peduncle_mm, &up, current)
+            .map_err(|reason| {
+                Box::new(self.not_feasible(reason, fruit_mm, &offset, &up, current))
+            })
+    }
+
+    /// The paper's grasp point on the peduncle: `peduncle_offset_mm` straight up (against
+    /// gravity, at `attitude`) from the fruit centre `fruit_mm`.
+    pub fn peduncle_rule(
+        &self,
+        fruit_mm: &Point3<f64>,
+        attitude: &UnitQuaternion<f64>,
+    ) -> Point3<f64> {
+        fruit_mm + self.up_arm(attitude) * self.robot.peduncle_offset_mm
     }
 
     fn not_feasible(
         &self,
         reason: Why,
         fruit_mm: &Point3<f64>,
+        peduncle_offset: &Vector3<f64>,
         up: &Vector3<f64>,
         current: [Joints; 2],
     ) -> NotFeasible {
@@ -446,7 +473,8 @@ impl<'a> Planner<'a> {
         // plans in full at this attitude, else the best-ranked one.
         let Some(to) = cands
             .iter()
-            .find(|c| self.plan_here(c, up, current).is_ok())
+            // The peduncle moves with its fruit.
+            .find(|c| self.plan_here(c, &(*c + peduncle_offset), up, current).is_ok())
             .or(cands.first())
             .copied()
         else {
@@ -465,6 +493,7 @@ impl<'a> Planner<'a> {
     fn plan_here(
         &self,
         fruit_mm: &Point3<f64>,
+        ped: &Point3<f64>,
         up: &Vector3<f64>,
         current: [Joints; 2],
     ) -> Result<BimanualPlan, Why> {
@@ -484,12 +513,11 @@ impl<'a> Planner<'a> {
                 ));
             }
         }
-        let ped = fruit_mm + up * self.robot.peduncle_offset_mm;
         let grippers = self
             .staging(ArmId::Gripper, fruit_mm, &current[0], up)
             .map_err(|e| Why::Staging(Infeasible::Gripper(e)))?;
         let fixers = self
-            .staging(ArmId::Fixer, &ped, &current[1], up)
+            .staging(ArmId::Fixer, ped, &current[1], up)
             .map_err(|e| Why::Staging(Infeasible::Fixer(e)))?;
         let mut first_failure = None;
         let mut paired = false;
@@ -510,7 +538,7 @@ impl<'a> Planner<'a> {
             paired |= !pairs.is_empty();
             pairs.sort_by(|a, b| b.score.total_cmp(&a.score));
             for f in pairs {
-                match self.build(fruit_mm, &ped, up, g.q, f.q, current) {
+                match self.build(fruit_mm, ped, up, g.q, f.q, current) {
                     Ok(plan) => return Ok(plan),
                     Err(e) => {
                         first_failure.get_or_insert(e);

@@ -90,6 +90,8 @@ pub struct TrialReport {
     pub capture_pose_error: [f64; 2],
     /// Where perception put the chosen fruit (arm frame, mm), if one was chosen.
     pub target_arm_mm: Option<[f64; 3]>,
+    /// Perception saw the chosen fruit's stem (else the fixer aimed by the paper's rule).
+    pub peduncle_seen: bool,
     /// A fruit reached the deposit.
     pub harvested: bool,
     /// What happened, in words: the physics' verdict on the fruit the hand closed on, or why
@@ -354,6 +356,7 @@ impl Rig<'_> {
             located: 0,
             capture_pose_error: [0.0; 2],
             target_arm_mm: None,
+            peduncle_seen: false,
             harvested: false,
             result: String::new(),
             sequence: None,
@@ -406,19 +409,25 @@ impl Rig<'_> {
         let homes = self.v.robot.homes();
         let chosen = perceived.located.fruits.iter().find_map(|f| {
             let mm = f.position_arm_m * 1000.0;
+            // The fixer grasps the stem where perception saw it, else by the paper's rule.
+            let ped = f
+                .peduncle_arm_m
+                .map_or_else(|| self.planner.peduncle_rule(&mm, &est.attitude), |p| p * 1000.0);
             self.planner
-                .plan(&mm, &est.attitude, homes)
+                .plan_grasp(&mm, &ped, &est.attitude, homes)
                 .ok()
-                .map(|p| (f.position_arm_m, p))
+                .map(|p| (f, ped / 1000.0, p))
         });
-        let Some((target_arm_m, plan)) = chosen else {
+        let Some((fruit, peduncle_arm_m, plan)) = chosen else {
             report.result = format!(
                 "no target: {} fruit located, none the planner can harvest",
                 report.located
             );
             return Ok((report, judge.into_readout()));
         };
+        let target_arm_m = fruit.position_arm_m;
         report.target_arm_mm = Some((target_arm_m * 1000.0).coords.into());
+        report.peduncle_seen = fruit.peduncle_arm_m.is_some();
 
         let chosen_at = clock.now();
         let mut seq = Sequence::new(plan, self.cfg.sequence.clone(), chosen_at)?;
@@ -437,6 +446,7 @@ impl Rig<'_> {
             planner: &self.planner,
             mounting: &self.mounting,
             target_ned: self.mounting.to_ned(&est, &target_arm_m),
+            peduncle_ned: self.mounting.to_ned(&est, &peduncle_arm_m),
             guard,
             error: None,
         };

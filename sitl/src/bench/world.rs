@@ -238,6 +238,8 @@ pub struct Around<'a> {
     pub mounting: &'a Mounting,
     /// The chosen fruit, fixed in local NED where perception put it (m).
     pub target_ned: Point3<f64>,
+    /// Its peduncle grasp point, fixed in local NED (m).
+    pub peduncle_ned: Point3<f64>,
     /// The hover guard (hovering only) and the safety stops already seen.
     pub guard: Option<(HoverGuard, u64)>,
     /// The first error of the world itself (a missing servo, no vehicle pose).
@@ -288,8 +290,9 @@ impl Surroundings for Around<'_> {
             .estimate_at(clock.now())
             .map_err(|e| format!("{e:#}"))?;
         let fruit_mm = self.mounting.to_arm(&pose, &self.target_ned) * 1000.0;
+        let peduncle_mm = self.mounting.to_arm(&pose, &self.peduncle_ned) * 1000.0;
         self.planner
-            .correct(arm, plan, &fruit_mm, &pose.attitude, standing)
+            .correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
             .map_err(|e| format!("{} correction: {e}", arm.name()))
     }
 
