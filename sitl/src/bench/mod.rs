@@ -466,7 +466,7 @@ impl Rig<'_> {
         if let Some(e) = world_error {
             anyhow::bail!("trial {i}: {e}");
         }
-        self.judge_trial(&judge.physics, &mut report);
+        self.judge_trial(&judge.physics, seq.log(), &mut report);
         Ok((report, judge.into_readout()))
     }
 
@@ -480,7 +480,8 @@ impl Rig<'_> {
             .min_by(|a, b| a.center.z.total_cmp(&b.center.z))
             .context("a scene without fruit")?
             .id;
-        let nominal = self.vehicle.nominal()?;
+        // Where the vehicle is now: the branch is set up in front of it, as a person would.
+        let (nominal, _) = self.vehicle.truth();
         let homes = self.v.robot.homes();
         for _ in 0..PLACEMENT_TRIES {
             let p = self.targets[rng.random_range(0..self.targets.len())];
@@ -502,7 +503,12 @@ impl Rig<'_> {
     }
 
     /// The physics' verdict into the report.
-    fn judge_trial(&self, physics: &HarvestPhysics, report: &mut TrialReport) {
+    fn judge_trial(
+        &self,
+        physics: &HarvestPhysics,
+        steps: &[(Timestamp, String)],
+        report: &mut TrialReport,
+    ) {
         let outcomes = physics.outcomes();
         report.harvested = outcomes.iter().any(|(_, o)| *o == Outcome::Harvested);
         let closing = physics.hand_closings().first();
@@ -521,10 +527,18 @@ impl Rig<'_> {
             None if closing.is_some() => "the hand closed on nothing".into(),
             None => "the hand never closed".into(),
         };
+        // Each with the sequence's step at its onset: where to look.
         report.violations = physics
             .violations()
             .iter()
-            .map(|v| format!("{:?}", v.kind))
+            .map(|v| {
+                let step = steps
+                    .iter()
+                    .rev()
+                    .find(|(t, _)| *t <= v.t)
+                    .map_or("before the sequence", |(_, s)| s.as_str());
+                format!("{:?} during '{step}'", v.kind)
+            })
             .collect();
     }
 }

@@ -80,24 +80,6 @@ impl Vehicle {
                 .with_context(|| format!("vehicle pose at {t:?}")),
         }
     }
-
-    /// The pose the tree is placed against: where the vehicle is meant to be, level, at its
-    /// heading.
-    pub fn nominal(&self) -> Result<VehiclePose> {
-        match self {
-            Vehicle::Still { pose, .. } => Ok(*pose),
-            Vehicle::Hovering {
-                link, hold_ned_m, ..
-            } => {
-                let est = link.pose_at(link.now())?;
-                let (_, _, yaw) = est.attitude.euler_angles();
-                Ok(VehiclePose {
-                    attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
-                    ned_m: *hold_ned_m,
-                })
-            }
-        }
-    }
 }
 
 /// The camera's optical frame in the scene, with the vehicle at `pose` and the tree at
@@ -293,7 +275,7 @@ impl Surroundings for Around<'_> {
         let peduncle_mm = self.mounting.to_arm(&pose, &self.peduncle_ned) * 1000.0;
         self.planner
             .correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
-            .map_err(|e| format!("{} correction: {e}", arm.name()))
+            .map_err(|e| e.to_string())
     }
 
     fn pace(&mut self) {
