@@ -129,6 +129,17 @@ struct Run {
 /// Runs `seq` on simulated arms, 10 ms a tick, aborting when the step log reaches
 /// `abort_at_step`; at most 60 s.
 fn run(cfg: SequenceConfig, arms: Arms, abort_at_step: Option<usize>) -> Run {
+    run_with(cfg, arms, abort_at_step, None)
+}
+
+/// As [`run`], with the runner not looking at all during `hiccup` (`[from, to)` s): a slow
+/// look, a busy bus.
+fn run_with(
+    cfg: SequenceConfig,
+    arms: Arms,
+    abort_at_step: Option<usize>,
+    hiccup: Option<(f64, f64)>,
+) -> Run {
     let m = model();
     let t0 = Timestamp::from_unix_us(1_800_000_000_000_000);
     let mut seq = Sequence::new(m.plan.clone(), cfg, t0).unwrap();
@@ -137,6 +148,9 @@ fn run(cfg: SequenceConfig, arms: Arms, abort_at_step: Option<usize>) -> Run {
     let mut aborted = false;
     for k in 0..6000 {
         let t = k as f64 * 0.01;
+        if hiccup.is_some_and(|(a, b)| (a..b).contains(&t)) {
+            continue;
+        }
         let now = t0.offset_secs(t);
         let mut todo: VecDeque<Action> = seq.tick(now).into();
         if !aborted && abort_at_step.is_some_and(|n| seq.log().len() > n) {
@@ -328,7 +342,10 @@ fn a_full_harvest_runs_every_step_in_order_and_ends_home() {
         "{corrections:?} {fixer_stage_t} {jaw} {:?}",
         r.steps
     );
-    assert!(corrections[1].0 > jaw && corrections[1].0 <= stage_t);
+    assert!(
+        corrections[1].0 > jaw && corrections[1].0 <= stage_t + 1e-9,
+        "{corrections:?} {jaw} {stage_t}"
+    );
     let m = model();
     match (corrections[0].1, corrections[1].1) {
         (
@@ -494,4 +511,44 @@ fn a_fruit_that_moved_away_from_the_held_peduncle_fails_the_harvest_and_stows() 
         o => panic!("{o:?}"),
     }
     assert_home(&r);
+}
+
+#[test]
+fn a_late_look_delays_the_rest_of_a_move_so_no_segment_cuts_a_corner() {
+    let m = model();
+    // The gripper's first move (out of the stowed pose) has several segments; the runner
+    // does not look for 70 ms in the middle of its first one.
+    let first = m.plan.gripper.phase(Phase::Approach).unwrap();
+    assert!(first.points.len() > 2, "{first:?}");
+    let mid = first.points[1].0 * 0.5;
+    let r = run_with(
+        SequenceConfig::default(),
+        Arms::new(m.home),
+        None,
+        Some((mid + 0.5 * first.points[1].0, first.points[1].0 + 0.07)),
+    );
+    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
+    // Every command to an arm goes out no earlier than the one before it had its full time.
+    for arm in ArmId::ALL {
+        let sent: Vec<(f64, u16)> = r
+            .actions
+            .iter()
+            .filter_map(|(t, a)| match a {
+                Action::MoveArm {
+                    arm: x, time_ms, ..
+                } if *x == arm => Some((*t, *time_ms)),
+                _ => None,
+            })
+            .collect();
+        for w in sent.windows(2) {
+            let ((t0, d0), (t1, _)) = (w[0], w[1]);
+            assert!(
+                // Times go out rounded to the millisecond.
+                t1 + 1e-3 >= t0 + f64::from(d0) * 1e-3,
+                "{}: a command at {t1:.3} s, {:.0} ms after one of {d0} ms",
+                arm.name(),
+                (t1 - t0) * 1e3
+            );
+        }
+    }
 }

@@ -493,3 +493,44 @@ fn camera_streams_rendered_frames_in_the_frame_protocol() {
     drop(conn);
     drop(cam); // kills it: the camera serves until killed
 }
+
+/// `avoharvest-sitl bench`, as the README lists it: progress per trial on stderr, one JSON
+/// report whose totals agree with its trials.
+#[test]
+fn bench_reports_each_trial_and_totals_that_agree() {
+    let r = run(
+        "avoharvest-sitl bench",
+        &mut sitl(&["bench", "--seed", "11", "--trials", "2", "--json"]),
+        Duration::from_secs(120),
+    );
+    assert_eq!(r.code(), 0, "{}", r.stderr);
+    assert_in_order(&r.stderr, &["trial 1/2", "trial 2/2"]);
+    let v: serde_json::Value =
+        serde_json::from_str(&r.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {}", r.stdout));
+    for key in [
+        "trials",
+        "harvested",
+        "success_rate",
+        "fixer_success_rate",
+        "mean_cycle_s",
+        "staging_error_mm",
+        "safety_violations",
+    ] {
+        assert!(v.get(key).is_some(), "no {key} in {v}");
+    }
+    assert_eq!(v["trials"], 2);
+    let trials = v["per_trial"].as_array().expect("per_trial");
+    assert_eq!(trials.len(), 2);
+    let harvested = trials.iter().filter(|t| t["harvested"] == true).count();
+    assert_eq!(v["harvested"].as_u64(), Some(harvested as u64));
+    assert_eq!(v["safety_violations"], 0, "{v}");
+
+    // Bad input: a clear error, non-zero exit.
+    let bad = run(
+        "avoharvest-sitl bench --trials 0",
+        &mut sitl(&["bench", "--trials", "0"]),
+        Duration::from_secs(30),
+    );
+    assert_ne!(bad.code(), 0);
+    assert!(bad.stderr.contains("--trials"), "{}", bad.stderr);
+}

@@ -195,6 +195,7 @@ impl Op {
 struct Motion {
     arm: ArmId,
     traj: Trajectory,
+    /// When the trajectory's time 0 was (moved later when a segment went out late).
     started: Timestamp,
     /// Index of the next point to command.
     next: usize,
@@ -587,6 +588,11 @@ impl Sequence {
                     if now < due {
                         break;
                     }
+                    // Late (a slow look, a busy bus): the rest of the move is shifted by the
+                    // delay, so no segment goes out before the one before it had its full
+                    // time. Sent early, a servo would cut the corner between two waypoints
+                    // the planner checked, and that corner may touch the chassis.
+                    m.started = m.started.offset_secs(now.secs_since(due));
                     let (t, q) = m.traj.points[m.next];
                     out.push(Action::MoveArm {
                         arm: m.arm,
