@@ -54,8 +54,11 @@ fn held_still_the_bench_harvests_most_fruit_with_no_safety_violation() {
     assert_eq!(r.harvested, harvested);
     assert!((r.success_rate - harvested as f64 / 6.0).abs() < 1e-12);
     assert_safe(&r);
-    // The paper's static experiments: 8/10 for the gripper; the bench must do at least half.
-    assert!(r.success_rate >= 0.5, "{:#?}", r.per_trial);
+    // The paper's static experiments: 8/10 for the gripper, 10/10 for the fixer. On 80
+    // trials of other seeds the bench harvests 90 % and the fixer holds 97 %: five of these
+    // six at least (one may be a fruit too big for the iris side-on), the fixer every time.
+    assert!(r.harvested >= 5, "{:#?}", r.per_trial);
+    assert_eq!(r.fixer_success_rate, 1.0, "{:#?}", r.per_trial);
     // Held still, the pose is exact: what is left is perception's error.
     assert!(r.staging_error_mm.median < 10.0, "{:?}", r.staging_error_mm);
     for t in r.per_trial.iter().filter(|t| t.harvested) {
