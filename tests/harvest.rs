@@ -468,12 +468,12 @@ fn last_command_before(r: &Run, arm: ArmId, before: &str) -> Joints {
         .unwrap();
     r.actions
         .iter()
+        .rev()
         .filter(|(ta, _)| *ta < t + 1e-9)
-        .filter_map(|(_, a)| match a {
+        .find_map(|(_, a)| match a {
             Action::MoveArm { arm: x, joints, .. } if *x == arm => Some(*joints),
             _ => None,
         })
-        .last()
         .unwrap()
 }
 
