@@ -41,7 +41,14 @@ impl Surroundings for Around<'_> {
         // The vehicle stands still here: the fruit is where it was planned.
         let (fruit, peduncle) = (plan.gripper.staging_mm, plan.peduncle_mm);
         self.planner
-            .correct(arm, plan, &fruit, &peduncle, &UnitQuaternion::identity(), standing)
+            .correct(
+                arm,
+                plan,
+                &fruit,
+                &peduncle,
+                &UnitQuaternion::identity(),
+                standing,
+            )
             .map_err(|e| e.to_string())
     }
     fn pace(&mut self) {

@@ -430,9 +430,7 @@ impl<'a> Planner<'a> {
         let up = self.up_arm(attitude);
         let offset = peduncle_mm - fruit_mm;
         self.plan_here(fruit_mm, peduncle_mm, &up, current)
-            .map_err(|reason| {
-                Box::new(self.not_feasible(reason, fruit_mm, &offset, &up, current))
-            })
+            .map_err(|reason| Box::new(self.not_feasible(reason, fruit_mm, &offset, &up, current)))
     }
 
     /// The paper's grasp point on the peduncle: `peduncle_offset_mm` straight up (against
@@ -474,7 +472,10 @@ impl<'a> Planner<'a> {
         let Some(to) = cands
             .iter()
             // The peduncle moves with its fruit.
-            .find(|c| self.plan_here(c, &(*c + peduncle_offset), up, current).is_ok())
+            .find(|c| {
+                self.plan_here(c, &(*c + peduncle_offset), up, current)
+                    .is_ok()
+            })
             .or(cands.first())
             .copied()
         else {
