@@ -323,7 +323,25 @@ impl Arm {
 
     /// Collision shapes of the arm at `q`.
     pub fn shape(&self, q: &[f64]) -> ArmShape {
-        ArmShape::new(&self.joint_points(q), &self.link_radii, self.ee_radius_mm)
+        self.inflated_shape(q, 0.0)
+    }
+
+    /// Collision shapes of the arm at `q` with every part inflated by `margin_mm` (the swept
+    /// check's bound). Built without allocating: the planner builds thousands per plan.
+    pub fn inflated_shape(&self, q: &[f64], margin_mm: f64) -> ArmShape {
+        let mut points = [Point3::origin(); MAX_JOINTS + 1];
+        let n = with_chain!(self, q, |c, a| {
+            points[0] = Point3::from(c.base);
+            for (p, f) in points[1..].iter_mut().zip(c.frames(&a)) {
+                *p = Point3::from(f.translation.vector);
+            }
+            a.len()
+        });
+        let mut radii = [0.0; MAX_JOINTS];
+        for (r, l) in radii.iter_mut().zip(&self.link_radii) {
+            *r = l + margin_mm;
+        }
+        ArmShape::new(&points[..=n], &radii[..n], self.ee_radius_mm + margin_mm)
     }
 
     /// The best in-limit configuration that `accept` takes (gripper: largest joint-limit

@@ -94,50 +94,22 @@ impl<'a> Sweep<'a> {
 
     /// Arm `id` at `q` with every part inflated by `margin_mm`.
     pub(crate) fn shape(&self, id: ArmId, q: &[f64], margin_mm: f64) -> ArmShape {
-        let arm = self.robot.arm(id);
-        let mut radii = [0.0; MAX_JOINTS];
-        let n = arm.link_radii_mm().len();
-        for (r, l) in radii.iter_mut().zip(arm.link_radii_mm()) {
-            *r = l + margin_mm;
-        }
-        ArmShape::new(
-            &arm.joint_points(q),
-            &radii[..n],
-            arm.end_effector_radius_mm() + margin_mm,
-        )
+        self.robot.arm(id).inflated_shape(q, margin_mm)
     }
 
-    /// What the two arms at `g` and `f`, each inflated by its margin, touch (chassis checks
-    /// only for arms flagged in `chassis`). `still[arm]` is that arm's shape when it stands
-    /// still for the whole check (built once).
-    fn touch(
-        &self,
-        q: [&[f64]; 2],
-        margin: [f64; 2],
-        chassis: [bool; 2],
-        still: &[Option<ArmShape>; 2],
-    ) -> Option<Contact> {
-        let built = ArmId::ALL.map(|id| {
-            let i = id as usize;
-            match &still[i] {
-                Some(_) => None,
-                None => Some(self.shape(id, q[i], margin[i])),
-            }
-        });
-        let shape = |i: usize| match (&still[i], &built[i]) {
-            (Some(s), _) | (None, Some(s)) => s,
-            (None, None) => unreachable!("each arm's shape is built or given"),
-        };
+    /// What the two arms, shaped `shapes[arm]`, touch: the chassis for the arms flagged in
+    /// `chassis` (gripper first), then each other.
+    fn touch(&self, shapes: [&ArmShape; 2], chassis: [bool; 2]) -> Option<Contact> {
         for id in ArmId::ALL {
             if chassis[id as usize] {
-                if let Some(o) = self.robot.collision.arm_vs_chassis(shape(id as usize)) {
+                if let Some(o) = self.robot.collision.arm_vs_chassis(shapes[id as usize]) {
                     return Some(Contact::Chassis(id, o.name.clone()));
                 }
             }
         }
         self.robot
             .collision
-            .arm_vs_arm(shape(0), shape(1))
+            .arm_vs_arm(shapes[0], shapes[1])
             .then_some(Contact::Arms)
     }
 
@@ -216,8 +188,11 @@ impl<'a> Sweep<'a> {
         let still = [(ArmId::Gripper, g), (ArmId::Fixer, f)]
             .map(|(id, tr)| (tr.points.len() == 1).then(|| self.shape(id, &tr.first(), 0.0)));
         if times.len() == 1 {
+            // Nothing moves: the arms as they stand (each trajectory's points all coincide).
             let (qg, qf) = at(times[0]);
-            return match self.touch([&qg, &qf], [0.0; 2], [false; 2], &still) {
+            let sg = self.shape(ArmId::Gripper, &qg, 0.0);
+            let sf = self.shape(ArmId::Fixer, &qf, 0.0);
+            return match self.touch([&sg, &sf], [false; 2]) {
                 Some(what) => Err(Hit {
                     t_s: times[0],
                     what,
@@ -243,6 +218,7 @@ impl<'a> Sweep<'a> {
                     [t0 + s0 * (t1 - t0), t0 + s1 * (t1 - t0)],
                     [lerp(&g0, &g1, s0), lerp(&g0, &g1, s1)],
                     [lerp(&f0, &f1, s0), lerp(&f0, &f1, s1)],
+                    [false; 2],
                 )?;
             }
         }
@@ -250,7 +226,11 @@ impl<'a> Sweep<'a> {
     }
 
     /// One interval on which both arms move linearly: inflated check at the middle, halved
-    /// on a touch (see the module docs).
+    /// on a touch (see the module docs). `passed[arm]`: an enclosing interval found that arm
+    /// clear of the chassis, which holds for its halves as well: every point of the arm at a
+    /// half's middle pose is within a quarter of the interval's motion bound of where it is at
+    /// the interval's middle, and the half is inflated by a quarter where the interval is by a
+    /// half, so the half's inflated arm lies inside the interval's.
     fn interval(
         &self,
         known: &[Range<f64>; 2],
@@ -258,24 +238,46 @@ impl<'a> Sweep<'a> {
         t: [f64; 2],
         g: [Joints; 2],
         f: [Joints; 2],
+        passed: [bool; 2],
     ) -> Result<(), Hit> {
         let dg = self.motion_mm(ArmId::Gripper, &g[0], &g[1]);
         let df = self.motion_mm(ArmId::Fixer, &f[0], &f[1]);
         let (gm, fm) = (lerp(&g[0], &g[1], 0.5), lerp(&f[0], &f[1], 0.5));
         let unknown = |k: &Range<f64>| !(k.start <= t[0] && t[1] <= k.end);
         let chassis = [
-            dg > 0.0 && unknown(&known[0]),
-            df > 0.0 && unknown(&known[1]),
+            dg > 0.0 && unknown(&known[0]) && !passed[0],
+            df > 0.0 && unknown(&known[1]) && !passed[1],
         ];
-        let Some(what) = self.touch([&gm, &fm], [dg / 2.0, df / 2.0], chassis, still) else {
+        // The moving arms' shapes are built in place (a standing arm's is given).
+        let (built_g, built_f);
+        let sg = match &still[0] {
+            Some(s) => s,
+            None => {
+                built_g = self.shape(ArmId::Gripper, &gm, dg / 2.0);
+                &built_g
+            }
+        };
+        let sf = match &still[1] {
+            Some(s) => s,
+            None => {
+                built_f = self.shape(ArmId::Fixer, &fm, df / 2.0);
+                &built_f
+            }
+        };
+        let Some(what) = self.touch([sg, sf], chassis) else {
             return Ok(());
         };
         let tm = 0.5 * (t[0] + t[1]);
         if dg.max(df) <= self.floor_mm {
             return Err(Hit { t_s: tm, what });
         }
-        self.interval(known, still, [t[0], tm], [g[0], gm], [f[0], fm])?;
-        self.interval(known, still, [tm, t[1]], [gm, g[1]], [fm, f[1]])
+        // The tests run before the one that touched passed (see `touch` for the order).
+        let passed = [
+            passed[0] || chassis[0] && !matches!(what, Contact::Chassis(ArmId::Gripper, _)),
+            passed[1] || chassis[1] && what == Contact::Arms,
+        ];
+        self.interval(known, still, [t[0], tm], [g[0], gm], [f[0], fm], passed)?;
+        self.interval(known, still, [tm, t[1]], [gm, g[1]], [fm, f[1]], passed)
     }
 }
 
