@@ -8,7 +8,7 @@
 use nalgebra::{Point3, UnitQuaternion};
 
 use super::trajectory::max_delta;
-use super::{BimanualPlan, Phase, Planner, Trajectory, Why};
+use super::{BimanualPlan, Phase, Planner, Proven, Trajectory, Why};
 use crate::model::kinematics::Unreachable;
 use crate::model::robot::{ArmId, Infeasible, Joints};
 
@@ -68,9 +68,11 @@ impl Planner<'_> {
                 let mut path = Vec::with_capacity(line.len() + 1);
                 path.push(standing[id as usize]);
                 path.extend_from_slice(&line);
-                let stage = self.fixed(id, Phase::Stage, &path, &other)?;
+                // The retreat is the stage backwards: proven with it.
+                let mut proven = Proven::default();
+                let stage = self.fixed(id, Phase::Stage, &path, &other, &mut proven)?;
                 path.reverse();
-                let retreat = self.fixed(id, Phase::Retreat, &path, &other)?;
+                let retreat = self.fixed(id, Phase::Retreat, &path, &other, &mut proven)?;
                 Ok((stage, retreat))
             });
             match attempt {

@@ -289,6 +289,23 @@ pub struct Planner<'a> {
 /// Roadmap grid values per joint: 22.5 deg steps over [-90, 90] deg.
 const ROADMAP_LEVELS: usize = 9;
 
+/// The moves of one plan proven clear so far: (arm, the other arm's standing pose,
+/// waypoints). The same move backwards, against the same standing arm, sweeps the same volume,
+/// so it needs no check of its own.
+#[derive(Debug, Default)]
+struct Proven {
+    moves: Vec<(ArmId, Joints, Vec<Joints>)>,
+}
+
+impl Proven {
+    /// True when arm `id` has a proven move along `waypoints` backwards, the other at `other`.
+    fn has_reverse(&self, id: ArmId, other: &Joints, waypoints: &[Joints]) -> bool {
+        self.moves.iter().any(|(arm, o, w)| {
+            *arm == id && o == other && w.len() == waypoints.len() && w.iter().rev().eq(waypoints)
+        })
+    }
+}
+
 /// An IK candidate and its score.
 #[derive(Debug, Clone, Copy)]
 struct Cand {
@@ -714,15 +731,17 @@ impl<'a> Planner<'a> {
         )
     }
 
-    /// Times `waypoints` of arm `id` and checks them with the other arm standing at `other`.
+    /// Times `waypoints` of arm `id` and checks them with the other arm standing at `other`
+    /// (unless `proven` holds the same move backwards); a clear move joins `proven`.
     fn checked(
         &self,
         id: ArmId,
         phase: Phase,
         waypoints: &[Joints],
         other: &Joints,
+        proven: &mut Proven,
     ) -> Result<Trajectory, String> {
-        self.checked_known(id, phase, waypoints, other, 0..0)
+        self.checked_known(id, phase, waypoints, other, 0..0, proven)
     }
 
     /// As [`Planner::checked`], with the segments from waypoint `known.start` to `known.end`
@@ -734,8 +753,12 @@ impl<'a> Planner<'a> {
         waypoints: &[Joints],
         other: &Joints,
         known: std::ops::Range<usize>,
+        proven: &mut Proven,
     ) -> Result<Trajectory, String> {
         let t = self.timed(waypoints);
+        if proven.has_reverse(id, other, waypoints) {
+            return Ok(t);
+        }
         let span = |k: usize| t.points.get(k).map_or(0.0, |p| p.0);
         let known = span(known.start)..span(known.end);
         let o = Trajectory::hold(*other);
@@ -743,7 +766,11 @@ impl<'a> Planner<'a> {
             ArmId::Gripper => self.sweep.check(&t, 0.0, &o, 0.0, [known, 0.0..0.0]),
             ArmId::Fixer => self.sweep.check(&o, 0.0, &t, 0.0, [0.0..0.0, known]),
         };
-        r.map(|()| t).map_err(|h| {
+        r.map(|()| {
+            proven.moves.push((id, *other, waypoints.to_vec()));
+            t
+        })
+        .map_err(|h| {
             format!(
                 "{} {phase:?}: {} {:.2} s into the move",
                 id.name(),
@@ -765,6 +792,7 @@ impl<'a> Planner<'a> {
         from: &Joints,
         to: &Joints,
         other: &Joints,
+        proven: &mut Proven,
     ) -> Result<Trajectory, Why> {
         let arm = self.robot.arm(id);
         let home = arm.home();
@@ -789,11 +817,11 @@ impl<'a> Planner<'a> {
             None
         };
         if let Some((way, known)) = way {
-            if let Ok(t) = self.checked_known(id, phase, &way, other, known) {
+            if let Ok(t) = self.checked_known(id, phase, &way, other, known, proven) {
                 return Ok(t);
             }
         }
-        let straight = match self.checked(id, phase, &[*from, *to], other) {
+        let straight = match self.checked(id, phase, &[*from, *to], other, proven) {
             Ok(t) => return Ok(t),
             Err(e) => e,
         };
@@ -818,12 +846,13 @@ impl<'a> Planner<'a> {
             if v == *from || v == *to || !arm.within_limits(&v) {
                 continue;
             }
-            if let Ok(t) = self.checked(id, phase, &[*from, v, *to], other) {
+            if let Ok(t) = self.checked(id, phase, &[*from, v, *to], other, proven) {
                 return Ok(t);
             }
         }
         if let Some(route) = self.roadmaps[id as usize].route(&self.sweep, id, from, to) {
-            if let Ok(t) = self.checked(id, phase, &self.shortcut(id, phase, route, other), other) {
+            let route = self.shortcut(id, phase, route, other, proven);
+            if let Ok(t) = self.checked(id, phase, &route, other, proven) {
                 return Ok(t);
             }
         }
@@ -833,9 +862,16 @@ impl<'a> Planner<'a> {
     }
 
     /// Drops the waypoints of `route` that a straight checked move can skip.
-    fn shortcut(&self, id: ArmId, phase: Phase, route: Vec<Joints>, other: &Joints) -> Vec<Joints> {
+    fn shortcut(
+        &self,
+        id: ArmId,
+        phase: Phase,
+        route: Vec<Joints>,
+        other: &Joints,
+        proven: &mut Proven,
+    ) -> Vec<Joints> {
         roadmap::smooth(&route, |a, b| {
-            self.checked(id, phase, &[*a, *b], other).is_ok()
+            self.checked(id, phase, &[*a, *b], other, proven).is_ok()
         })
     }
 
@@ -846,8 +882,9 @@ impl<'a> Planner<'a> {
         phase: Phase,
         waypoints: &[Joints],
         other: &Joints,
+        proven: &mut Proven,
     ) -> Result<Trajectory, Why> {
-        self.checked(id, phase, waypoints, other)
+        self.checked(id, phase, waypoints, other, proven)
             .map_err(Why::PathCollides)
     }
 
@@ -869,16 +906,18 @@ impl<'a> Planner<'a> {
         let [g_now, f_now] = current;
         let (g_home, f_home) = (self.robot.arm(Gripper).home(), self.robot.arm(Fixer).home());
         // Each against the other arm where it stands meanwhile; the short fixed moves first,
-        // as they fail cheapest.
-        let g2 = self.fixed(Gripper, Stage, &g_in, &f_stage)?;
-        let f2 = self.fixed(Fixer, Stage, &f_in, &g_app)?;
-        let g1 = self.connect(Gripper, Approach, &g_now, &g_app, &f_now)?;
-        let f1 = self.connect(Fixer, Approach, &f_now, &f_app, &g_app)?;
-        let g3 = self.fixed(Gripper, Retreat, &rev(&g_in), &f_stage)?;
-        let f3 = self.fixed(Fixer, Retreat, &rev(&f_in), &g_app)?;
-        let f4 = self.connect(Fixer, Home, &f_app, &f_home, &g_app)?;
-        let g4 = self.connect(Gripper, Deposit, &g_app, &self.deposit, &f_home)?;
-        let g5 = self.connect(Gripper, Home, &self.deposit, &g_home, &f_home)?;
+        // as they fail cheapest. The retreats, and the fixer's way home when it started
+        // there, are proven moves backwards.
+        let mut p = Proven::default();
+        let g2 = self.fixed(Gripper, Stage, &g_in, &f_stage, &mut p)?;
+        let f2 = self.fixed(Fixer, Stage, &f_in, &g_app, &mut p)?;
+        let g1 = self.connect(Gripper, Approach, &g_now, &g_app, &f_now, &mut p)?;
+        let f1 = self.connect(Fixer, Approach, &f_now, &f_app, &g_app, &mut p)?;
+        let g3 = self.fixed(Gripper, Retreat, &rev(&g_in), &f_stage, &mut p)?;
+        let f3 = self.fixed(Fixer, Retreat, &rev(&f_in), &g_app, &mut p)?;
+        let f4 = self.connect(Fixer, Home, &f_app, &f_home, &g_app, &mut p)?;
+        let g4 = self.connect(Gripper, Deposit, &g_app, &self.deposit, &f_home, &mut p)?;
+        let g5 = self.connect(Gripper, Home, &self.deposit, &g_home, &f_home, &mut p)?;
 
         let p = &self.cfg.pauses;
         let order: [(ArmId, Phase, &Trajectory, f64); 9] = [

@@ -32,7 +32,10 @@ pub(crate) struct Roadmap {
 const LINKS: usize = 6;
 
 /// Greedy shortcutting: from each kept point, the farthest later point `clear` links it to.
-pub(crate) fn smooth(path: &[Joints], clear: impl Fn(&Joints, &Joints) -> bool) -> Vec<Joints> {
+pub(crate) fn smooth(
+    path: &[Joints],
+    mut clear: impl FnMut(&Joints, &Joints) -> bool,
+) -> Vec<Joints> {
     let mut out = vec![path[0]];
     let mut i = 0;
     while i + 1 < path.len() {
