@@ -176,6 +176,11 @@ impl WorkspaceMap {
         self.cells[(k * self.dims[1] + j) * self.dims[0] + i]
     }
 
+    /// Depth of voxel `(i, j, k)` into the task-feasible set (mm; as [`Cell::depth_mm`]).
+    pub fn depth_at(&self, i: usize, j: usize, k: usize) -> f32 {
+        self.depth[(k * self.dims[1] + j) * self.dims[0] + i]
+    }
+
     /// The deepest task-feasible voxel the camera sees: the best place to bring a fruit to.
     pub fn best_visible(&self) -> Option<Point3<f64>> {
         let want = flags::TASK | flags::VISIBLE;

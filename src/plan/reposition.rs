@@ -2,6 +2,8 @@
 //! deepest task-feasible voxels within a search radius (the workspace's depth to the set's
 //! boundary), so the vehicle moves little and the fruit ends up with margin on every side.
 
+use std::ops::Range;
+
 use nalgebra::{Point3, Vector3};
 
 use crate::model::workspace::{flags, WorkspaceMap};
@@ -17,9 +19,23 @@ pub(crate) fn candidates(
     want_depth_mm: f64,
     n: usize,
 ) -> Vec<Point3<f64>> {
-    let near = feasible(map, |p| (p - fruit_mm).norm() <= radius_mm);
+    // Only the voxels in the box around the search sphere can be within it (one voxel more
+    // each way, so that rounding never leaves one out).
+    let (origin, res) = (map.center(0, 0, 0), map.resolution_mm());
+    let dims = map.dims();
+    let range = |a: usize| {
+        // Saturating (floor for the non-negative): a sphere off the map gives an empty range.
+        let index = |v: f64| ((v - origin[a]) / res).max(0.0) as usize;
+        let lo = index(fruit_mm[a] - radius_mm - res).min(dims[a]);
+        lo..index(fruit_mm[a] + radius_mm + res)
+            .saturating_add(1)
+            .min(dims[a])
+    };
+    let near = feasible(map, [range(0), range(1), range(2)], |p| {
+        (p - fruit_mm).norm() <= radius_mm
+    });
     let pool = if near.is_empty() {
-        feasible(map, |_| true)
+        feasible(map, dims.map(|d| 0..d), |_| true)
     } else {
         near
     };
@@ -34,20 +50,24 @@ pub(crate) fn candidates(
     deep.into_iter().take(n).map(|c| c.0).collect()
 }
 
-/// Task-feasible voxel centres with their depth (mm) where `keep` holds.
-fn feasible(map: &WorkspaceMap, keep: impl Fn(&Point3<f64>) -> bool) -> Vec<(Point3<f64>, f64)> {
-    let [nx, ny, nz] = map.dims();
+/// Task-feasible voxel centres with their depth (mm) among the voxels with indices in `box_`
+/// (x, y, z) where `keep` holds.
+fn feasible(
+    map: &WorkspaceMap,
+    box_: [Range<usize>; 3],
+    keep: impl Fn(&Point3<f64>) -> bool,
+) -> Vec<(Point3<f64>, f64)> {
+    let [x, y, z] = box_;
     let mut out = Vec::new();
-    for k in 0..nz {
-        for j in 0..ny {
-            for i in 0..nx {
+    for k in z {
+        for j in y.clone() {
+            for i in x.clone() {
                 if map.flags_at(i, j, k) & flags::TASK == 0 {
                     continue;
                 }
                 let p = map.center(i, j, k);
                 if keep(&p) {
-                    let depth = map.query(&p).map_or(0.0, |c| f64::from(c.depth_mm));
-                    out.push((p, depth));
+                    out.push((p, f64::from(map.depth_at(i, j, k))));
                 }
             }
         }
