@@ -456,7 +456,7 @@ fn last_command_before(r: &Run, arm: ArmId, before: &str) -> Joints {
             Action::MoveArm { arm: x, joints, .. } if *x == arm => Some(*joints),
             _ => None,
         })
-        .last()
+        .next_back()
         .unwrap()
 }
 
