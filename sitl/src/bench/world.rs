@@ -71,6 +71,21 @@ impl Vehicle {
         }
     }
 
+    /// What the companion believes the pose is now: at the present time, or, when the
+    /// telemetry lags by more than the link lets it extrapolate, at its newest sample.
+    pub fn latest_estimate(&self) -> Result<VehiclePose> {
+        match self {
+            Vehicle::Still { pose, .. } => Ok(*pose),
+            Vehicle::Hovering { link, .. } => link
+                .pose_at(link.now())
+                .or_else(|e| match link.latest_position() {
+                    Some(p) => link.pose_at(p.t),
+                    None => Err(e),
+                })
+                .context("the latest vehicle pose"),
+        }
+    }
+
     /// What the companion believes the pose was at `t`.
     pub fn estimate_at(&self, t: Timestamp) -> Result<VehiclePose> {
         match self {
@@ -266,10 +281,9 @@ impl Surroundings for Around<'_> {
         plan: &BimanualPlan,
         standing: [Joints; 2],
     ) -> Result<Correction, String> {
-        let clock = self.vehicle.clock();
         let pose = self
             .vehicle
-            .estimate_at(clock.now())
+            .latest_estimate()
             .map_err(|e| format!("{e:#}"))?;
         let fruit_mm = self.mounting.to_arm(&pose, &self.target_ned) * 1000.0;
         let peduncle_mm = self.mounting.to_arm(&pose, &self.peduncle_ned) * 1000.0;
