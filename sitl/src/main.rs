@@ -131,8 +131,8 @@ enum Command {
         /// (real time).
         #[arg(long)]
         hover: bool,
-        /// Turn the attitude and drift compensation off (re-planning the gripper from the
-        /// latest vehicle pose), to measure what it gives.
+        /// Turn the attitude and drift compensation off (correcting each arm's move in from
+        /// the latest vehicle pose), to measure what it gives.
         #[arg(long)]
         no_compensation: bool,
         /// Print the report as one JSON object.

@@ -499,15 +499,15 @@ impl Rig<'_> {
             .context("a scene without fruit")?
             .id;
         // Where the vehicle is now: the branch is set up in front of it, as a person would.
-        let (nominal, _) = self.vehicle.truth();
+        let (here, _) = self.vehicle.truth();
         let homes = self.v.robot.homes();
         for _ in 0..PLACEMENT_TRIES {
             let p = self.targets[rng.random_range(0..self.targets.len())];
-            if self.planner.plan(&p, &nominal.attitude, homes).is_err() {
+            if self.planner.plan(&p, &here.attitude, homes).is_err() {
                 continue;
             }
-            let tree = place_tree(scene, anchor, &p, &self.mounting, &nominal);
-            let cam = camera_in_scene(&self.pipeline.camera, &self.mounting, &nominal, &tree);
+            let tree = place_tree(scene, anchor, &p, &self.mounting, &here);
+            let cam = camera_in_scene(&self.pipeline.camera, &self.mounting, &here, &tree);
             let frame = render(scene, &self.pipeline.camera.intrinsics, &cam);
             if frame
                 .truth
