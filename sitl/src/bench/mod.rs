@@ -16,11 +16,12 @@
 //! bench it held 19 of 19 times); unseen, only by the paper's "100 mm straight up", which
 //! the orchard's tilted fruit and leaning stems defeat about two times in three. From the
 //! arms' working distance the camera, pitched 15° down, sees the grasp height only for the
-//! lower part of the task-feasible set. Then the
-//! companion's code does the rest, unchanged: the camera renders a frame from the vehicle's
-//! true pose, perception locates the fruit, the closest one the planner can harvest is chosen
-//! (at the pose the companion estimates for the frame's capture time), and the harvest
-//! sequence runs through the runner over LX-16A bytes to emulated servos on a
+//! lower part of the task-feasible set.
+//!
+//! Then the companion's code does the rest, unchanged: the camera renders a frame from the
+//! vehicle's true pose, perception locates the fruit, the closest one the planner can harvest
+//! is chosen (at the pose the companion estimates for the frame's capture time), and the
+//! harvest sequence runs through the runner over LX-16A bytes to emulated servos on a
 //! pseudo-terminal. The physics ([`crate::arms`]) steps at every look of the runner from the
 //! servos' true positions and the vehicle's true pose, and says what happened.
 //!
