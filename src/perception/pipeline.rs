@@ -3,6 +3,8 @@
 
 use std::time::Instant;
 
+use nalgebra::Vector3;
+
 use super::detector::{Detector, DetectorError, Instance};
 use super::fruits::{locate, Located};
 use super::peduncle::PeduncleSearch;
@@ -82,8 +84,18 @@ impl Pipeline {
         }
     }
 
-    /// Runs every stage on `frame`.
+    /// Runs every stage on `frame`, with up as in level hover.
     pub fn run(&self, frame: &RgbdFrame) -> Result<Perceived, DetectorError> {
+        self.run_up(frame, &self.peduncle.up_arm)
+    }
+
+    /// Runs every stage on `frame`, searching for each stem along `up_arm` (up in the arm
+    /// frame at the vehicle's attitude when the frame was captured).
+    pub fn run_up(
+        &self,
+        frame: &RgbdFrame,
+        up_arm: &Vector3<f64>,
+    ) -> Result<Perceived, DetectorError> {
         let k = frame.intrinsics;
         let t0 = Instant::now();
         let input = self
@@ -105,7 +117,10 @@ impl Pipeline {
             &camera,
             &self.workspace,
             &self.pose,
-            &self.peduncle,
+            &PeduncleSearch {
+                up_arm: *up_arm,
+                ..self.peduncle
+            },
         );
         let pose = ms(t);
         Ok(Perceived {

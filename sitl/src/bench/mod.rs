@@ -417,8 +417,10 @@ impl Rig<'_> {
             i as u32,
             capture,
         );
-        let perceived = self.pipeline.run(&frame).context("perception")?;
         let est = self.vehicle.estimate_at(capture)?;
+        // The stem hangs against gravity: searched along up at the capture's attitude.
+        let up = self.planner.up_arm(&est.attitude);
+        let perceived = self.pipeline.run_up(&frame, &up).context("perception")?;
         report.located = perceived.located.fruits.len();
         report.capture_pose_error = [
             (est.ned_m - truth.ned_m).norm() * 1000.0,
