@@ -1,45 +1,12 @@
-//! The harvest bench as CI runs it: a few seeded trials with the vehicle held still (simulated
-//! clock, deterministic), and two hovering on the mock autopilot in real time. The companion's
-//! perception, planner, sequence and servo bus run unchanged against the emulated servos; the
-//! physics judges.
+//! The harvest bench as CI runs it, held still: a few seeded trials on a simulated clock
+//! (deterministic). The companion's perception, planner, sequence and servo bus run unchanged
+//! against the emulated servos; the physics judges. The hovering bench, in real time, is
+//! `bench_hover.rs`: a test binary of its own, so no CPU-heavy test runs beside it.
 
-use avoharvest::perception::decode::DecodeSettings;
-use avoharvest::perception::detector::Detector;
-use avoharvest::perception::pipeline::Pipeline;
-use avoharvest::Validated;
-use avoharvest_sitl::bench::{self, BenchConfig, BenchReport, TrialReport};
+use avoharvest_sitl::bench::{self, BenchReport, TrialReport};
 
-fn setup(seed: u64, trials: usize) -> (Validated, Pipeline, BenchConfig) {
-    let v = avoharvest::load_validated(None, None).unwrap();
-    let pipeline = Pipeline::new(
-        Detector::builtin(DecodeSettings::default()).unwrap(),
-        v.clone(),
-    );
-    let cfg = BenchConfig {
-        seed,
-        trials,
-        fruits: 4,
-        planner: v.config.harvest.planner(),
-        sequence: v.config.harvest.sequence(),
-    };
-    (v, pipeline, cfg)
-}
-
-/// What every trial must show, whatever the physics decided: nothing unsafe, and a sequence
-/// that ran ended with both arms stowed.
-fn assert_safe(r: &BenchReport) {
-    assert_eq!(r.safety_violations, 0, "{:#?}", r.per_trial);
-    for t in &r.per_trial {
-        assert!(t.violations.is_empty(), "{t:#?}");
-        if let Some(s) = &t.sequence {
-            assert!(
-                s == "completed" || s.ends_with("stowed: true"),
-                "trial {}: {s}",
-                t.trial
-            );
-        }
-    }
-}
+mod support;
+use support::bench::{assert_safe, setup};
 
 #[test]
 fn held_still_the_bench_harvests_most_fruit_with_no_safety_violation() {
@@ -78,23 +45,4 @@ fn held_still_the_bench_harvests_most_fruit_with_no_safety_violation() {
             .collect()
     };
     assert_eq!(outcome(&r), outcome(&again));
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn hovering_on_the_mock_autopilot_the_bench_runs_safely_and_lands() {
-    let (v, pipeline, cfg) = setup(5, 2);
-    let r = bench::hovering(v, pipeline, cfg, 5, |_| {}, |_| {})
-        .await
-        .unwrap();
-    assert!(r.hover && r.compensation);
-    assert_eq!(r.trials, 2);
-    assert_safe(&r);
-    for t in &r.per_trial {
-        // The companion's estimate of the pose at each frame is the mock's truth to within
-        // a few millimetres and a fraction of a degree (telemetry at 20-50 Hz, interpolated).
-        assert!(
-            t.capture_pose_error[0] < 20.0 && t.capture_pose_error[1] < 1.0,
-            "{t:#?}"
-        );
-    }
 }
