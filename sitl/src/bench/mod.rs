@@ -298,10 +298,7 @@ pub fn run(
             .with_context(|| format!("stowing the {}", id.name()))?;
     }
     let settle = Duration::from_millis(u64::from(STOW_MS) + 500);
-    match vehicle {
-        Vehicle::Still { clock, .. } => clock.advance(settle),
-        Vehicle::Hovering { .. } => std::thread::sleep(settle),
-    }
+    vehicle.wait(settle);
     let mounting = Mounting::new(&v.config.mounting);
     let planner = Planner::new(&v.robot, &v.workspace, &mounting, cfg.planner.clone())?;
     let deposit_rad: Vec<f64> = cfg

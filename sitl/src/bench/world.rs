@@ -12,7 +12,7 @@ use avoharvest::model::frames::Mounting;
 use avoharvest::model::robot::{ArmId, Joints};
 use avoharvest::plan::{BimanualPlan, Correction, Planner};
 use avoharvest::servo::map::{Joint, ServoMap};
-use avoharvest::time::{SharedClock, SimClock, Timestamp};
+use avoharvest::time::{Clock, SharedClock, SimClock, Timestamp};
 use nalgebra::{Isometry3, IsometryMatrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::time::Duration;
 
@@ -52,6 +52,23 @@ impl Vehicle {
         match self {
             Vehicle::Still { clock, .. } => std::sync::Arc::new(clock.clone()),
             Vehicle::Hovering { link, .. } => link.clock().clone(),
+        }
+    }
+
+    /// The time now on this vehicle's clock (without building a shared handle, as
+    /// [`Vehicle::clock`] does: this is asked at every look).
+    pub fn now(&self) -> Timestamp {
+        match self {
+            Vehicle::Still { clock, .. } => clock.now(),
+            Vehicle::Hovering { link, .. } => link.now(),
+        }
+    }
+
+    /// Lets `d` pass: advances the simulated clock, or sleeps in real time.
+    pub fn wait(&self, d: Duration) {
+        match self {
+            Vehicle::Still { clock, .. } => clock.advance(d),
+            Vehicle::Hovering { .. } => std::thread::sleep(d),
         }
     }
 
@@ -271,7 +288,7 @@ impl Surroundings for Around<'_> {
     fn stop_reason(&mut self) -> Option<String> {
         let why = self.why_stop()?;
         // From now on the physics expects the arms to stow and then stand still.
-        self.judge.physics.abort_at(self.vehicle.clock().now());
+        self.judge.physics.abort_at(self.vehicle.now());
         Some(why)
     }
 
@@ -293,12 +310,8 @@ impl Surroundings for Around<'_> {
     }
 
     fn pace(&mut self) {
-        let look = Duration::from_secs_f64(LOOK_S);
-        match self.vehicle {
-            Vehicle::Still { clock, .. } => clock.advance(look),
-            Vehicle::Hovering { .. } => std::thread::sleep(look),
-        }
-        let now = self.vehicle.clock().now();
+        self.vehicle.wait(Duration::from_secs_f64(LOOK_S));
+        let now = self.vehicle.now();
         if let Err(e) = self.judge.step(now, self.vehicle) {
             self.error.get_or_insert(format!("{e:#}"));
         }
