@@ -338,7 +338,7 @@ pub async fn start(
         core,
         clock: clock.clone(),
         out: tr.tx,
-        tlog: tlog.map(TlogThread::spawn),
+        tlog: tlog.map(|t| TlogThread::spawn(t, req_tx.downgrade())),
         saver: ParamSaver::spawn(req_tx.downgrade()),
         status_tx,
         safety_tx,
@@ -476,7 +476,9 @@ fn publish<T: PartialEq>(tx: &watch::Sender<T>, value: T) {
     });
 }
 
-/// The tlog on a thread of its own: the link task only queues packets.
+/// The tlog on a thread of its own: the link task only queues packets. A write failure (a
+/// full disk) stops the logging, never the link, and comes back to the core as a request so
+/// the ground station hears of it.
 struct TlogThread {
     tx: std_mpsc::SyncSender<(Timestamp, Vec<u8>)>,
     dropped: u64,
@@ -484,7 +486,7 @@ struct TlogThread {
 }
 
 impl TlogThread {
-    fn spawn(mut w: Tlog) -> Self {
+    fn spawn(mut w: Tlog, back: mpsc::WeakUnboundedSender<Request>) -> Self {
         let (tx, rx) = std_mpsc::sync_channel::<(Timestamp, Vec<u8>)>(TLOG_QUEUE);
         let join = std::thread::spawn(move || {
             let mut failed = false;
@@ -505,6 +507,9 @@ impl TlogThread {
                 if let Err(e) = r {
                     tracing::error!("tlog write failed, logging stops: {e}");
                     failed = true;
+                    if let Some(back) = back.upgrade() {
+                        let _ = back.send(Request::TlogFailed(e.to_string()));
+                    }
                 }
             }
             if !failed {

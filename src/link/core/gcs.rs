@@ -6,7 +6,9 @@
 //!
 //! A start goes to the harvest engine through a bounded queue; the engine's first answer is
 //! awaited here for at most [`ENGINE_ANSWER_S`], the ground station seeing `IN_PROGRESS`
-//! meanwhile. Later progress and the final result come from the engine through requests.
+//! meanwhile. Later progress and the final result come from the engine through requests; a
+//! final result sent while the link is lost is sent again when it is back, after the texts
+//! the ground station missed.
 
 use mavlink::dialects::ardupilotmega::{self as apm, MavCmd, MavResult};
 use mavlink::MavHeader;
@@ -44,6 +46,9 @@ struct Running {
 pub(super) struct GcsState {
     operator: Option<mpsc::Sender<OperatorRequest>>,
     running: Option<Running>,
+    /// A start's final answer sent while the link was lost: (system, component, result),
+    /// sent again when the link is back.
+    final_unheard: Option<(u8, u8, MavResult)>,
 }
 
 impl GcsState {
@@ -51,6 +56,7 @@ impl GcsState {
         Self {
             operator,
             running: None,
+            final_unheard: None,
         }
     }
 }
@@ -210,6 +216,22 @@ impl Core {
     pub(super) fn operator_done(&mut self, result: MavResult) {
         if let Some(o) = self.gcs.running.take() {
             self.ack_gcs(o.sysid, o.compid, MavCmd::MAV_CMD_USER_1, result, 100);
+            // The only final answer a long-running command gets: kept until it can be heard.
+            if !self.status.link_up {
+                self.gcs.final_unheard = Some((o.sysid, o.compid, result));
+            }
+        }
+    }
+
+    /// A final answer is waiting for the link to come back.
+    pub(super) fn gcs_final_unheard(&self) -> bool {
+        self.gcs.final_unheard.is_some()
+    }
+
+    /// Sends the final answer the ground station could not hear, once.
+    pub(super) fn resend_final(&mut self) {
+        if let Some((sys, comp, result)) = self.gcs.final_unheard.take() {
+            self.ack_gcs(sys, comp, MavCmd::MAV_CMD_USER_1, result, 100);
         }
     }
 }

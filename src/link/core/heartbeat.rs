@@ -123,6 +123,7 @@ impl Core {
                 flavour,
             });
             self.request_streams(now);
+            self.replay_unheard();
         }
         let offboard = flavour.is_offboard(hb.custom_mode);
         let takeover = match self.heartbeat.watch {

@@ -94,6 +94,8 @@ pub struct Status {
     pub rejected_samples: u64,
     /// Packets the tlog writer could not keep up with (dropped from the log, not the link).
     pub tlog_dropped: u64,
+    /// Writing the tlog failed (a full disk): logging stopped, the link goes on.
+    pub tlog_failed: bool,
 }
 
 /// Why a request to the link failed.
@@ -159,6 +161,8 @@ pub enum Request {
     OperatorDone(MavResult),
     /// Persisting the parameters failed (reported by the driver's writer).
     ParamsNotSaved(String),
+    /// Writing the tlog failed and logging stopped (reported by the driver's writer).
+    TlogFailed(String),
     /// The application stops: setpoints stop (a safety stop), nothing more is accepted.
     Shutdown,
 }
@@ -206,8 +210,16 @@ pub struct Core {
     params: param_server::ParamServer,
     gcs: gcs::GcsState,
     text_id: u16,
+    /// STATUSTEXTs sent while the link was lost (oldest first, at most [`UNHEARD_TEXTS`]):
+    /// the ground station hears the companion only through the autopilot, so they are said
+    /// again when the link comes back.
+    unheard: std::collections::VecDeque<(apm::MavSeverity, String)>,
     out: Vec<Output>,
 }
+
+/// STATUSTEXTs kept while the link is lost, to say again when it is back: a mission's end
+/// takes a few (the stop, the sequence's outcome, the summary); older ones are dropped.
+const UNHEARD_TEXTS: usize = 8;
 
 impl Core {
     /// A core for the configured link, created at `now`. `operator` receives harvest starts
@@ -237,6 +249,7 @@ impl Core {
             params: param_server::ParamServer::new(params),
             gcs: gcs::GcsState::new(operator),
             text_id: 0,
+            unheard: std::collections::VecDeque::new(),
             out: Vec::new(),
         }
     }
@@ -429,6 +442,13 @@ impl Core {
                     &format!("AvoHarvest: parameters applied but not saved: {why}"),
                 );
             }
+            Request::TlogFailed(why) => {
+                self.status.tlog_failed = true;
+                self.status_text(
+                    apm::MavSeverity::MAV_SEVERITY_ERROR,
+                    &format!("AvoHarvest: flight log write failed, logging stopped: {why}"),
+                );
+            }
             Request::Shutdown => {
                 self.stop(StopReason::Shutdown, now);
                 self.fail_pending(LinkError::Closed);
@@ -437,7 +457,14 @@ impl Core {
     }
 
     /// STATUSTEXT, split into 50-byte chunks sharing an id when longer (MAVLink 2 extension).
+    /// Sent while the link is lost, it is also kept to be said again ([`Core::replay_unheard`]).
     fn status_text(&mut self, severity: apm::MavSeverity, text: &str) {
+        if !self.status.link_up && self.status.link_losses > 0 {
+            if self.unheard.len() == UNHEARD_TEXTS {
+                self.unheard.pop_front();
+            }
+            self.unheard.push_back((severity, text.to_string()));
+        }
         let bytes = text.as_bytes();
         let chunks: Vec<&[u8]> = if bytes.is_empty() {
             vec![&[][..]]
@@ -456,6 +483,28 @@ impl Core {
                 chunk_seq: seq as u8,
             }));
         }
+    }
+}
+
+impl Core {
+    /// The link is back after a loss: what the ground station could not hear meanwhile (the
+    /// texts, and a start's final answer) is said again, under a line that says why.
+    fn replay_unheard(&mut self) {
+        let texts = std::mem::take(&mut self.unheard);
+        if texts.is_empty() && !self.gcs_final_unheard() {
+            return;
+        }
+        self.status_text(
+            apm::MavSeverity::MAV_SEVERITY_WARNING,
+            &format!(
+                "AvoHarvest: link back; {} message(s) sent while it was lost follow",
+                texts.len()
+            ),
+        );
+        for (severity, text) in texts {
+            self.status_text(severity, &text);
+        }
+        self.resend_final();
     }
 }
 

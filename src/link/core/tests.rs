@@ -317,6 +317,69 @@ fn operator_abort_stops_setpoints_and_cancels_the_running_start() {
 }
 
 #[test]
+fn a_mission_that_ends_while_the_link_is_lost_is_reported_when_it_is_back() {
+    let (op_tx, mut op_rx) = mpsc::channel(1);
+    let mut b = Bench::with(Flavour::ArduPilot, |_| {}, None, Some(op_tx));
+    b.connect();
+    b.gcs_command(GCS, MavCmd::MAV_CMD_USER_1, 1.0, 0.0);
+    let req = op_rx.try_recv().unwrap();
+    req.reply
+        .send((MavResult::MAV_RESULT_IN_PROGRESS, "started".into()))
+        .unwrap();
+    b.run(0.5, true);
+    // Lost: the engine ends the mission meanwhile, into a link nobody hears.
+    b.run(4.0, false);
+    assert!(!b.core.status().link_up);
+    b.input(Input::Request(Request::StatusText(
+        apm::MavSeverity::MAV_SEVERITY_WARNING,
+        "mission failed: link lost".into(),
+    )));
+    b.input(Input::Request(Request::OperatorDone(
+        MavResult::MAV_RESULT_FAILED,
+    )));
+    b.sent.clear();
+    // Back: the text and the final answer again, once, under a line that says why.
+    b.run(2.5, true);
+    let texts = b.texts();
+    let back = texts.iter().position(|t| t.starts_with("AvoHarvest: link back"));
+    let said = texts.iter().position(|t| t == "mission failed: link lost");
+    assert!(back.is_some() && said > back, "{texts:?}");
+    assert_eq!(texts.iter().filter(|t| t.contains("link lost")).count(), 1);
+    assert_eq!(
+        b.acks_to_gcs(MavCmd::MAV_CMD_USER_1),
+        [MavResult::MAV_RESULT_FAILED]
+    );
+    // A second loss and return has nothing left to say.
+    b.run(4.0, false);
+    b.sent.clear();
+    b.run(1.5, true);
+    assert!(b.acks_to_gcs(MavCmd::MAV_CMD_USER_1).is_empty());
+    assert!(
+        !b.texts().iter().any(|t| t.contains("mission failed")),
+        "{:?}",
+        b.texts()
+    );
+}
+
+#[test]
+fn a_failed_flight_log_is_told_to_the_ground_station_and_the_link_goes_on() {
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.connect();
+    b.mode = Flavour::ArduPilot.offboard_mode();
+    b.take_control().unwrap();
+    b.input(Input::Request(Request::TlogFailed(
+        "No space left on device".into(),
+    )));
+    assert!(b.core.status().tlog_failed);
+    let said = b.texts().concat();
+    assert!(said.contains("flight log write failed"), "{said}");
+    assert!(said.contains("No space left"), "{said}");
+    b.sent.clear();
+    b.run(1.0, true);
+    assert!(b.core.safety().in_control && b.setpoints() > 0);
+}
+
+#[test]
 fn low_battery_stops_setpoints_and_control_stays_refused_while_low() {
     let mut b = Bench::new(Flavour::ArduPilot);
     b.connect();
