@@ -131,6 +131,8 @@ impl Arms {
 
 struct Run {
     outcome: Outcome,
+    /// When the sequence ended (s).
+    end_s: f64,
     actions: Vec<(f64, Action)>,
     arms: Arms,
     steps: Vec<(f64, String)>,
@@ -254,6 +256,7 @@ fn run_with(
                 .collect();
             return Run {
                 outcome: o.clone(),
+                end_s: t,
                 actions,
                 arms,
                 steps,
@@ -450,6 +453,41 @@ fn an_abort_at_every_step_stops_opens_the_hands_and_stows_both_arms() {
             );
         }
     }
+}
+
+/// The most an abort may take to bring both arms home on servos that keep time (s): the
+/// SITL judge allows 4 s of motion after an abort (`avoharvest_sitl::arms::ABORT_GRACE_S`),
+/// and a real bus adds its read-back latencies.
+const STOW_BOUND_S: f64 = 3.8;
+
+#[test]
+fn wherever_an_abort_strikes_the_arms_are_home_within_the_stow_bound() {
+    let full = run(SequenceConfig::default(), Arms::new(model().home), None);
+    let gripper = model().plan.arm(ArmId::Gripper);
+    let duration = |p: Phase| gripper.phase(p).map_or(0.0, |t| t.duration_s());
+    // Once the fixer is home, only the gripper's way back is left: the hands open, back
+    // from the drop pose, back from its approach pose; never in to the tree again.
+    let gripper_back = f64::from(SequenceConfig::default().tool_time_ms) * 1e-3
+        + duration(Phase::Deposit)
+        + duration(Phase::Approach)
+        + 0.2;
+    let mut fixer_home = false;
+    for k in 1..full.steps.len() {
+        let r = run(SequenceConfig::default(), Arms::new(model().home), Some(k));
+        assert_home(&r);
+        let Some(t) = r.steps.iter().find(|(_, s)| s.starts_with("abort")).map(|s| s.0) else {
+            continue;
+        };
+        let took = r.end_s - t;
+        let step = &full.steps[k].1;
+        eprintln!("abort at step {k} ({step}): both arms home {took:.2} s later");
+        assert!(took <= STOW_BOUND_S, "{step}: {took:.2} s");
+        if fixer_home {
+            assert!(took <= gripper_back, "{step}: {took:.2} s > {gripper_back:.2} s");
+        }
+        fixer_home |= step == "fixer Home";
+    }
+    assert!(fixer_home, "{:?}", full.steps);
 }
 
 #[test]

@@ -23,7 +23,9 @@
 //! Abort and failure are handled the same safe way: stop every servo, open the hands, then
 //! undo the arm moves made so far in reverse order, each along the path it came (the planner
 //! checked every phase against the other arm as it stood then, so unwinding last-in,
-//! first-out stays on checked paths), until both arms are home.
+//! first-out stays on checked paths), until both arms are home. Stretches that left both
+//! arms where they were before (a move in and back out) are not undone: an arm that has
+//! retreated from the tree does not go back in to come out.
 
 use std::collections::VecDeque;
 
@@ -191,6 +193,9 @@ enum Op {
     Wait(f64),
     /// Correct this arm's move in, from where it waits.
     Correct(ArmId),
+    /// Stowing: a tool commanded open when the stow began, read back until it is open or
+    /// the deadline passes (no new command, no new tool time).
+    Opened(Tool, Timestamp),
 }
 
 impl Op {
@@ -201,6 +206,7 @@ impl Op {
             Op::Tool { tool, deg, .. } => format!("{tool:?} to {deg:.0} deg"),
             Op::Wait(s) => format!("wait {s:.2} s"),
             Op::Correct(a) => format!("{} correction", a.name()),
+            Op::Opened(tool, _) => format!("{tool:?} open"),
         }
     }
 }
@@ -288,6 +294,51 @@ fn reversed(t: &Trajectory) -> Trajectory {
     Trajectory {
         points: t.points.iter().rev().map(|(s, q)| (end - s, *q)).collect(),
     }
+}
+
+/// Two arm poses this close (rad, every joint) are one: the plan's moves back out end
+/// exactly where its moves in began.
+const SAME_POSE_RAD: f64 = 1e-6;
+
+/// The moves that bring both arms from where `done` left them back to `start` (gripper,
+/// fixer), in order: `done` undone last first, each along the path it came, skipping every
+/// stretch that brought both arms back to where they already were before it (a move in and
+/// its move back out). An arm at `home` (where the plan's move home ends) counts as back at
+/// its start: the start is where it was read back, a servo step or two off home. Each undone
+/// move was checked against the other arm standing as it stands now, so the unwinding stays
+/// on checked paths; it never goes back in to come out.
+fn unwinding(
+    start: [Joints; 2],
+    home: [Joints; 2],
+    done: &[(ArmId, Trajectory)],
+) -> Vec<(ArmId, Trajectory)> {
+    let near = |x: &Joints, y: &Joints| {
+        x.iter()
+            .zip(y.iter())
+            .all(|(p, q)| (p - q).abs() <= SAME_POSE_RAD)
+    };
+    let mut poses = vec![start];
+    for (arm, t) in done {
+        let a = *arm as usize;
+        let mut q = poses[poses.len() - 1];
+        let end = t.last();
+        q[a] = if near(&end, &home[a]) { start[a] } else { end };
+        poses.push(q);
+    }
+    let same = |a: &[Joints; 2], b: &[Joints; 2]| near(&a[0], &b[0]) && near(&a[1], &b[1]);
+    let mut undo = Vec::new();
+    let mut i = done.len();
+    while i > 0 {
+        // The earliest time the arms stood as they stand now.
+        let j = (0..i).find(|&j| same(&poses[j], &poses[i])).unwrap_or(i);
+        if j == 0 {
+            break;
+        }
+        let (arm, t) = &done[j - 1];
+        undo.push((*arm, reversed(t)));
+        i = j - 1;
+    }
+    undo
 }
 
 impl Sequence {
@@ -523,7 +574,7 @@ impl Sequence {
         self.begin_stow(now, out);
     }
 
-    /// Stop, open the hands, then undo the arm moves made so far, last first.
+    /// Stop, open the hands, then undo the arm moves made so far, last first ([`unwinding`]).
     fn begin_stow(&mut self, now: Timestamp, out: &mut Vec<Action>) {
         self.unread = None;
         out.push(Action::StopAll);
@@ -536,20 +587,10 @@ impl Sequence {
             self.done.push((m.arm, part));
         }
         let t = self.cfg.tool_time_ms;
-        let mut ops = VecDeque::from(vec![
-            Op::Tool {
-                tool: Tool::Fingers,
-                deg: 0.0,
-                closing: false,
-            },
-            Op::Tool {
-                tool: Tool::Jaw,
-                deg: 0.0,
-                closing: false,
-            },
-        ]);
-        // Every tool starts opening at once; the ops above then verify each in turn (the
-        // second is open by the time the first is): the stow is not held up a tool time each.
+        // Every tool starts opening at once; the hands are then read back open, one after
+        // the other but within the same tool time, before any arm moves.
+        let by = now.offset_secs(f64::from(t) * 1e-3 + self.cfg.settle_s);
+        let mut ops = VecDeque::from(vec![Op::Opened(Tool::Fingers, by), Op::Opened(Tool::Jaw, by)]);
         for tool in [Tool::Wrist, Tool::Fingers, Tool::Jaw] {
             out.push(Action::MoveTool {
                 tool,
@@ -558,8 +599,13 @@ impl Sequence {
             });
         }
         // Unwinding runs through the same machinery: each undo is a reversed move.
-        for (arm, traj) in self.done.drain(..).rev() {
-            ops.push_back(Op::Undo(arm, reversed(&traj)));
+        let done: Vec<(ArmId, Trajectory)> = self.done.drain(..).collect();
+        let home = ArmId::ALL.map(|a| {
+            let p = self.plan.arm(a);
+            p.phase(Phase::Home).map_or(self.start[a as usize], Trajectory::last)
+        });
+        for (arm, traj) in unwinding(self.start, home, &done) {
+            ops.push_back(Op::Undo(arm, traj));
         }
         self.ops = ops;
         self.state = State::Next;
@@ -802,6 +848,15 @@ impl Sequence {
                     accept,
                     deadline: end.offset_secs(self.cfg.settle_s),
                     next_poll: end,
+                };
+            }
+            Op::Opened(tool, deadline) => {
+                let tol = self.cfg.tool_tolerance_deg;
+                self.state = State::VerifyTool {
+                    tool,
+                    accept: (-tol, tol),
+                    deadline,
+                    next_poll: now,
                 };
             }
             Op::Wait(s) => self.state = State::Waiting(now.offset_secs(s)),

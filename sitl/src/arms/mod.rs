@@ -104,9 +104,11 @@ pub const STOW_TOLERANCE_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
 /// The vehicle translates above this speed (m/s): well above the hover's wind drift (a few
 /// cm/s in the mock autopilot), well below an approach leg.
 pub const TRANSLATING_SPEED_MPS: f64 = 0.25;
-/// Time after an abort in which the arms may still move (s): opening both hands, then stowing
-/// from anywhere in the ±90° joint ranges at servo speed, with margin.
-pub const ABORT_GRACE_S: f64 = 3.0;
+/// Time after an abort in which the arms may still move (s): the hands open, then the arms
+/// unwind one at a time along the paths they came (the only checked ones). From the middle
+/// of a harvest that is four moves back, both arms' approaches among them: 3.3-3.7 s on
+/// servos that keep time (`tests/harvest.rs` aborts at every step), with margin for the bus.
+pub const ABORT_GRACE_S: f64 = 4.0;
 /// Joint motion after the grace that still counts as standing still (rad; 1°: servo jitter
 /// of a few 0.24° steps).
 pub const SETTLE_TOLERANCE_RAD: f64 = std::f64::consts::PI / 180.0;
