@@ -25,7 +25,7 @@ struct Cli {
     config: Option<PathBuf>,
     /// Compute threads shared by the detector and the workspace build (default:
     /// AVOHARVEST_THREADS, else one per core).
-    #[arg(long, global = true, value_name = "N")]
+    #[arg(long, global = true, value_name = "N", value_parser = thread_count())]
     threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
@@ -162,6 +162,24 @@ struct PerceiveArgs {
     /// Draw masks, boxes and pose axes over the image to this PNG.
     #[arg(long, value_name = "OUT.png")]
     overlay: Option<PathBuf>,
+    /// Time the pipeline: after the usual (cold) run, N more on the same frame; the times are
+    /// then each stage's median over those N, with the cold run's total beside them.
+    #[arg(long, value_name = "N", value_parser = run_count)]
+    repeat: Option<usize>,
+}
+
+/// `--repeat`: a number of runs, at least one.
+fn run_count(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("at least 1 run is needed".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// `--threads`: a clap error for a count the compute pool would refuse.
+fn thread_count() -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::new().range(1..=avoharvest::threads::MAX_THREADS as u64)
 }
 
 fn parse_list(what: &str, s: &str, allowed: &[usize]) -> Result<Vec<f64>> {
@@ -541,6 +559,11 @@ fn perceive(config: Option<PathBuf>, a: &PerceiveArgs) -> Result<()> {
     let detector = load_detector(a.model.as_deref(), settings)?;
     let pipeline = Pipeline::new(detector, v);
     let out = pipeline.run(&frame)?;
+    // The cold run answers (fruits, overlay); the warm runs only time the same work again.
+    let warm = match a.repeat {
+        Some(n) => Some(warm_timing(&pipeline, &frame, n)?),
+        None => None,
+    };
     if let Some(path) = &a.overlay {
         let camera = pipeline.camera_for(frame.intrinsics);
         overlay::draw(&frame.color, &camera, &out.instances, &out.located.fruits)?
@@ -579,10 +602,17 @@ fn perceive(config: Option<PathBuf>, a: &PerceiveArgs) -> Result<()> {
             .iter()
             .map(|(b, why)| json!({"bbox_px": b, "reason": why}))
             .collect();
-        println!(
-            "{}",
-            json!({"fruits": fruits, "unlocated": unlocated, "timing_ms": timing_json(&out.timing)})
-        );
+        let mut v = json!({"fruits": fruits, "unlocated": unlocated});
+        match warm {
+            None => v["timing_ms"] = timing_json(&out.timing),
+            Some(t) => {
+                v["timing_ms"] = timing_json(&t);
+                v["first_total"] = json!(round_ms(out.timing.total));
+                v["repeat"] = json!(a.repeat);
+                v["threads"] = json!(pipeline.detector.threads());
+            }
+        }
+        println!("{v}");
         return Ok(());
     }
     let (w, h) = pipeline.detector.input_size();
@@ -614,22 +644,60 @@ fn perceive(config: Option<PathBuf>, a: &PerceiveArgs) -> Result<()> {
     for (b, why) in &out.located.rejected {
         println!("  box {b:?}: {why}");
     }
-    let t = out.timing;
+    let t = warm.unwrap_or(out.timing);
     println!(
         "  time: preprocess {:.1} ms, inference {:.1} ms, postprocess {:.1} ms, pose {:.2} ms, total {:.1} ms",
         t.preprocess, t.inference, t.postprocess, t.pose, t.total
     );
+    if let Some(n) = a.repeat {
+        println!(
+            "  (medians of {n} warm {}, network on {} {}; the cold run took {:.1} ms)",
+            if n == 1 { "run" } else { "runs" },
+            pipeline.detector.threads(),
+            if pipeline.detector.threads() == 1 {
+                "thread"
+            } else {
+                "threads"
+            },
+            out.timing.total
+        );
+    }
     Ok(())
 }
 
+/// Each stage's median over `n` more runs of `pipeline` on `frame`. A line on stderr every
+/// 10 runs of a long series says it is still going, leaving stdout to the result.
+fn warm_timing(
+    pipeline: &avoharvest::perception::pipeline::Pipeline,
+    frame: &avoharvest::perception::source::RgbdFrame,
+    n: usize,
+) -> Result<avoharvest::perception::pipeline::Timing> {
+    use avoharvest::perception::pipeline::Timing;
+    let mut runs = Vec::with_capacity(n);
+    for i in 1..=n {
+        runs.push(pipeline.run(frame)?.timing);
+        if n >= 20 && i % 10 == 0 {
+            eprintln!(
+                "perceive: {i}/{n} warm runs, last total {:.1} ms",
+                runs[i - 1].total
+            );
+        }
+    }
+    Timing::median(&runs).context("--repeat: no warm run")
+}
+
+/// Milliseconds to the microsecond, as the JSON prints them.
+fn round_ms(v: f64) -> f64 {
+    (v * 1e3).round() / 1e3
+}
+
 fn timing_json(t: &avoharvest::perception::pipeline::Timing) -> serde_json::Value {
-    let r = |v: f64| (v * 1e3).round() / 1e3;
     json!({
-        "preprocess": r(t.preprocess),
-        "inference": r(t.inference),
-        "postprocess": r(t.postprocess),
-        "pose": r(t.pose),
-        "total": r(t.total),
+        "preprocess": round_ms(t.preprocess),
+        "inference": round_ms(t.inference),
+        "postprocess": round_ms(t.postprocess),
+        "pose": round_ms(t.pose),
+        "total": round_ms(t.total),
     })
 }
 

@@ -365,13 +365,14 @@ fn run_refuses_a_bad_model_before_connecting() {
     assert!(!dir.join("logs").exists(), "a log was started");
 }
 
-/// An intrinsics file for the fixture frames (the built-in D435 colour stream at 640x480).
-fn fixture_intrinsics() -> std::path::PathBuf {
+/// An intrinsics file for the fixture frames (the built-in D435 colour stream at 640x480),
+/// named by `test` so that tests running at once do not remove each other's.
+fn fixture_intrinsics(test: &str) -> std::path::PathBuf {
     let k = avoharvest::config::Config::builtin()
         .unwrap()
         .camera
         .intrinsics;
-    let p = std::env::temp_dir().join(format!("avoharvest-k-{}.yaml", std::process::id()));
+    let p = std::env::temp_dir().join(format!("avoharvest-k-{test}-{}.yaml", std::process::id()));
     std::fs::write(
         &p,
         format!(
@@ -385,7 +386,7 @@ fn fixture_intrinsics() -> std::path::PathBuf {
 
 #[test]
 fn perceive_locates_fruit_closest_first_and_draws_an_overlay() {
-    let k = fixture_intrinsics();
+    let k = fixture_intrinsics("overlay");
     let png = std::env::temp_dir().join(format!("avoharvest-ov-{}.png", std::process::id()));
     let perceive = |color: &str, depth: &str, more: &[&str]| {
         let mut args = vec![
@@ -445,6 +446,58 @@ fn perceive_locates_fruit_closest_first_and_draws_an_overlay() {
     let (rc, _, err) = perceive(color, "tests/fixtures/ultralytics/00009_mask0.png", &[]);
     assert_ne!(rc, 0);
     assert!(err.contains("16-bit"), "{err}");
+    std::fs::remove_file(&k).ok();
+}
+
+#[test]
+fn perceive_repeat_reports_warm_medians_beside_the_cold_run() {
+    let k = fixture_intrinsics("repeat");
+    let perceive = |more: &[&str]| {
+        let mut args = vec![
+            "perceive",
+            "--color",
+            "tests/fixtures/ultralytics/00019.png",
+            "--depth",
+            "tests/fixtures/ultralytics/00019_depth.png",
+            "--intrinsics",
+            k.to_str().unwrap(),
+            "--json",
+        ];
+        args.extend_from_slice(more);
+        avoharvest(&args)
+    };
+    let (rc, out, err) = perceive(&[]);
+    assert_eq!(rc, 0, "{err}");
+    let once = json(&out);
+    // Without --repeat the output is what it always was.
+    for key in ["first_total", "repeat", "threads"] {
+        assert!(once.get(key).is_none(), "{key}: {once}");
+    }
+    let (rc, out, err) = perceive(&["--repeat", "3"]);
+    assert_eq!(rc, 0, "{err}");
+    let v = json(&out);
+    assert_eq!(v["repeat"], 3, "{v}");
+    assert!(v["first_total"].as_f64().unwrap() > 0.0, "{v}");
+    assert!(v["threads"].as_u64().unwrap() >= 1, "{v}");
+    for stage in ["preprocess", "inference", "postprocess", "pose", "total"] {
+        assert!(
+            v["timing_ms"][stage].as_f64().unwrap() > 0.0,
+            "{stage}: {v}"
+        );
+    }
+    assert!(!once["fruits"].as_array().unwrap().is_empty(), "{once}");
+    assert_eq!(v["fruits"], once["fruits"]);
+    assert_eq!(v["unlocated"], once["unlocated"]);
+    // A count the command cannot use: clap's error naming the option, non-zero exit.
+    for (flag, bad) in [("--repeat", "0"), ("--repeat", "three"), ("--threads", "0")] {
+        let (rc, out, err) = perceive(&[flag, bad]);
+        assert_ne!(rc, 0, "{flag} {bad}: {out}");
+        assert!(
+            err.contains(&format!("invalid value '{bad}' for '{flag} <N>'")),
+            "{flag} {bad}: {err}"
+        );
+        assert!(out.is_empty(), "{flag} {bad}: {out}");
+    }
     std::fs::remove_file(&k).ok();
 }
 

@@ -30,6 +30,34 @@ pub struct Timing {
     pub total: f64,
 }
 
+impl Timing {
+    /// Each stage's median over `runs` (the mean of the middle two for an even count), or
+    /// `None` without runs. Taken stage by stage, so the median total is not the sum of the
+    /// median stages: each says what that stage typically costs.
+    pub fn median(runs: &[Timing]) -> Option<Timing> {
+        if runs.is_empty() {
+            return None;
+        }
+        let median = |stage: fn(&Timing) -> f64| {
+            let mut v: Vec<f64> = runs.iter().map(stage).collect();
+            v.sort_by(f64::total_cmp);
+            let n = v.len();
+            if n % 2 == 1 {
+                v[n / 2]
+            } else {
+                (v[n / 2 - 1] + v[n / 2]) / 2.0
+            }
+        };
+        Some(Timing {
+            preprocess: median(|t| t.preprocess),
+            inference: median(|t| t.inference),
+            postprocess: median(|t| t.postprocess),
+            pose: median(|t| t.pose),
+            total: median(|t| t.total),
+        })
+    }
+}
+
 /// One frame's result.
 #[derive(Debug, Clone)]
 pub struct Perceived {
@@ -134,5 +162,38 @@ impl Pipeline {
                 total: ms(t0),
             },
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Timing;
+
+    fn t(total: f64) -> Timing {
+        Timing {
+            preprocess: total / 10.0,
+            inference: total / 2.0,
+            postprocess: total / 5.0,
+            pose: total / 20.0,
+            total,
+        }
+    }
+
+    #[test]
+    fn medians_are_taken_stage_by_stage() {
+        assert_eq!(Timing::median(&[]), None);
+        assert_eq!(Timing::median(&[t(40.0)]), Some(t(40.0)));
+        // Odd count: the middle value, whatever the order.
+        assert_eq!(Timing::median(&[t(90.0), t(30.0), t(40.0)]), Some(t(40.0)));
+        // Even count: the mean of the middle two.
+        assert_eq!(
+            Timing::median(&[t(10.0), t(50.0), t(30.0), t(20.0)]),
+            Some(t(25.0))
+        );
+        // One slow stage in one run moves only that stage.
+        let mut slow = t(40.0);
+        slow.inference = 1000.0;
+        let m = Timing::median(&[t(40.0), slow, t(40.0)]).unwrap();
+        assert_eq!(m, t(40.0));
     }
 }
