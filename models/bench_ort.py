@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """onnxruntime reference timing for the committed model, to compare with the tract detector's
-`detector/inference_*` benchmark (`cargo bench -p avoharvest-sitl --bench perception`).
-Offline tooling only.
+`perception/inference/*` benchmark (`cargo bench --bench perception`, a committed frame),
+`detector/inference_*` (`cargo bench -p avoharvest-sitl --bench perception`, a rendered one)
+or `avoharvest perceive ... --repeat N --threads T --json` (models/README.md, "Measuring
+speed"). Offline tooling only.
 
     /tmp/venv/bin/python models/bench_ort.py [--model M] [--runs 200]
 
