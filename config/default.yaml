@@ -85,7 +85,7 @@ link:
   fc: tcpout:127.0.0.1:5760
   system_id: 1                  # until the autopilot's heartbeat is heard, then the autopilot's
   component_id: 191             # MAV_COMP_ID_ONBOARD_COMPUTER
-  heartbeat_timeout_s: 3.0      # link lost after this long without an autopilot heartbeat
+  heartbeat_timeout_s: 3.0      # link lost after this long without a frame from the autopilot
   stream_rates_hz: { attitude: 50, local_position: 20, global_position: 5, sys_status: 2, extended_sys_state: 2 }
   setpoint_rate_hz: 10
   gcs_system_ids: [255]         # QGroundControl and MAVProxy default to 255

@@ -341,9 +341,19 @@ fn run_refuses_a_bad_model_before_connecting() {
     let garbage = dir.join("garbage.onnx");
     std::fs::write(&garbage, b"this is not an ONNX model\n").unwrap();
     let garbage = garbage.to_str().unwrap().to_string();
+    // A copy cut short (a full card, a pulled cable): the real model's first half.
+    let real = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/avocado-yolov8n-seg.onnx"
+    ))
+    .unwrap();
+    let cut = dir.join("cut.onnx");
+    std::fs::write(&cut, &real[..real.len() / 2]).unwrap();
+    let cut = cut.to_str().unwrap().to_string();
     for (model, why) in [
         ("/nonexistent.onnx", "cannot read the model"),
         (garbage.as_str(), "not a usable YOLOv8-seg ONNX model"),
+        (cut.as_str(), "not a usable YOLOv8-seg ONNX model"),
     ] {
         let t = Instant::now();
         let out = Command::new(env!("CARGO_BIN_EXE_avoharvest"))
@@ -359,6 +369,45 @@ fn run_refuses_a_bad_model_before_connecting() {
         assert!(
             t.elapsed() < Duration::from_secs(5),
             "took {:?} to refuse {model}",
+            t.elapsed()
+        );
+    }
+    assert!(!dir.join("logs").exists(), "a log was started");
+}
+
+#[test]
+fn run_refuses_a_corrupt_config_or_mission_before_connecting() {
+    let dir = TempDir::new("run-files");
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.yaml"))
+        .unwrap();
+    // A configuration cut short, and one whose mission file is cut short.
+    let cut = dir.join("cut.yaml");
+    std::fs::write(&cut, &text[..text.len() / 2]).unwrap();
+    let mission =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/mission/demo.yaml")).unwrap();
+    std::fs::write(dir.join("cut-mission.yaml"), &mission[..mission.len() / 2]).unwrap();
+    let listing = dir.join("listing.yaml");
+    std::fs::write(
+        &listing,
+        text.replace("missions: [builtin:demo]", "missions: [cut-mission.yaml]"),
+    )
+    .unwrap();
+    for (config, why) in [(&cut, "cut.yaml"), (&listing, "cut-mission.yaml")] {
+        let t = Instant::now();
+        let out = Command::new(env!("CARGO_BIN_EXE_avoharvest"))
+            .args(["--config", config.to_str().unwrap()])
+            .args(["run", "--fc", "tcpout:127.0.0.1:9"])
+            .current_dir(dir.path())
+            .output()
+            .expect("binary runs");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_ne!(out.status.code(), Some(0), "{err}");
+        assert!(out.status.code().is_some(), "killed by a signal: {err}");
+        assert!(err.contains(why) && !err.contains("panicked"), "{err}");
+        assert!(!err.contains("flight controller"), "{err}");
+        assert!(
+            t.elapsed() < Duration::from_secs(5),
+            "took {:?}",
             t.elapsed()
         );
     }

@@ -456,8 +456,8 @@ fn an_abort_at_every_step_stops_opens_the_hands_and_stows_both_arms() {
 }
 
 /// The most an abort may take to bring both arms home on servos that keep time (s): the
-/// SITL judge allows 4 s of motion after an abort (`avoharvest_sitl::arms::ABORT_GRACE_S`),
-/// and a real bus adds its read-back latencies.
+/// SITL judge allows 4.5 s of motion after an abort (`avoharvest_sitl::arms::ABORT_GRACE_S`),
+/// and a real bus adds its read-back latencies (half a second measured over the emulator).
 const STOW_BOUND_S: f64 = 3.8;
 
 #[test]
@@ -475,7 +475,12 @@ fn wherever_an_abort_strikes_the_arms_are_home_within_the_stow_bound() {
     for k in 1..full.steps.len() {
         let r = run(SequenceConfig::default(), Arms::new(model().home), Some(k));
         assert_home(&r);
-        let Some(t) = r.steps.iter().find(|(_, s)| s.starts_with("abort")).map(|s| s.0) else {
+        let Some(t) = r
+            .steps
+            .iter()
+            .find(|(_, s)| s.starts_with("abort"))
+            .map(|s| s.0)
+        else {
             continue;
         };
         let took = r.end_s - t;
@@ -483,7 +488,10 @@ fn wherever_an_abort_strikes_the_arms_are_home_within_the_stow_bound() {
         eprintln!("abort at step {k} ({step}): both arms home {took:.2} s later");
         assert!(took <= STOW_BOUND_S, "{step}: {took:.2} s");
         if fixer_home {
-            assert!(took <= gripper_back, "{step}: {took:.2} s > {gripper_back:.2} s");
+            assert!(
+                took <= gripper_back,
+                "{step}: {took:.2} s > {gripper_back:.2} s"
+            );
         }
         fixer_home |= step == "fixer Home";
     }

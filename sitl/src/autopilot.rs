@@ -519,7 +519,8 @@ impl Mock {
         let now = self.now();
         if c.confirmation > 0 {
             if let Some((cmd, result, t)) = self.last_command {
-                if cmd == c.command as u32 && now - t < 2.0 {
+                // The companion resends for 3 s (six sends, 0.5 s apart).
+                if cmd == c.command as u32 && now - t < 3.5 {
                     self.ack(h, c.command, result);
                     return;
                 }

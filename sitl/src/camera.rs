@@ -9,6 +9,7 @@ use avoharvest::perception::source::{write_frame, RgbdFrame};
 use avoharvest::time::{SharedClock, Timestamp};
 use nalgebra::{Isometry3, IsometryMatrix3, Translation3, UnitQuaternion};
 use std::net::{TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -61,18 +62,37 @@ const SEND_BUFFER: usize = 256 * 1024;
 /// world where the vehicle is.
 pub type View = Arc<dyn Fn() -> (Arc<Scene>, Isometry3<f64>) + Send + Sync>;
 
-fn stream(
-    mut client: TcpStream,
-    clock: &SharedClock,
-    view: &View,
-    k: &Intrinsics,
-    rate_hz: f64,
-    max_frames: Option<u32>,
-) {
-    let period = Duration::from_secs_f64(1.0 / rate_hz);
+/// Camera faults, switched on while it streams (the SITL fault matrix); off by default.
+#[derive(Debug, Clone, Default)]
+pub struct CameraFaults {
+    stopped: Arc<AtomicBool>,
+    no_depth: Arc<AtomicBool>,
+}
+
+impl CameraFaults {
+    /// The stream stops, as when the cable comes out: every client is closed after the frame
+    /// it is being sent, and clients that connect later are closed at once.
+    pub fn stop(&self) {
+        self.stopped.store(true, Ordering::Relaxed);
+    }
+
+    /// Frames come without depth (every pixel 0, "no reading"), as from a depth sensor that
+    /// failed while the colour sensor goes on.
+    pub fn lose_depth(&self) {
+        self.no_depth.store(true, Ordering::Relaxed);
+    }
+
+    fn is_stopped(&self) -> bool {
+        self.stopped.load(Ordering::Relaxed)
+    }
+}
+
+fn stream(client: TcpStream, clock: &SharedClock, view: &View, k: &Intrinsics, how: &Streaming) {
+    let mut client = client;
+    let period = Duration::from_secs_f64(1.0 / how.rate_hz);
     let mut seq = 0u32;
     loop {
-        if max_frames.is_some_and(|m| seq >= m) {
+        if how.max_frames.is_some_and(|m| seq >= m) || how.faults.is_stopped() {
             return;
         }
         // Pacing is real time (a camera's frame rate); the stamp comes from the shared clock,
@@ -80,7 +100,10 @@ fn stream(
         let t0 = Instant::now();
         let stamp = clock.now();
         let (scene, pose) = view();
-        let frame = capture(&scene, k, &pose, seq, stamp);
+        let mut frame = capture(&scene, k, &pose, seq, stamp);
+        if how.faults.no_depth.load(Ordering::Relaxed) {
+            frame.depth.fill(0);
+        }
         if write_frame(&mut client, &frame).is_err() {
             return; // the client left
         }
@@ -91,20 +114,34 @@ fn stream(
     }
 }
 
-/// Serves every client that connects, each on its own thread, `rate_hz` frames per second
-/// (at most `max_frames` each when given), stamped by `clock` at render time, showing what
-/// `view` says. A client that does not read holds its thread in the write: nothing is
-/// rendered for it meanwhile. Returns only if accepting fails.
+/// How the camera streams to each client.
+#[derive(Debug, Clone, Default)]
+pub struct Streaming {
+    /// Frames per second.
+    pub rate_hz: f64,
+    /// At most this many frames per client, when given.
+    pub max_frames: Option<u32>,
+    /// Faults switched on while it runs.
+    pub faults: CameraFaults,
+}
+
+/// Serves every client that connects, each on its own thread, `how.rate_hz` frames per
+/// second (at most `how.max_frames` each when given), stamped by `clock` at render time,
+/// showing what `view` says. A client that does not read holds its thread in the write:
+/// nothing is rendered for it meanwhile. Returns only if accepting fails.
 pub fn serve_view(
     listener: TcpListener,
     clock: SharedClock,
     view: View,
     k: Intrinsics,
-    rate_hz: f64,
-    max_frames: Option<u32>,
+    how: Streaming,
 ) -> std::io::Result<()> {
     loop {
         let (client, from) = listener.accept()?;
+        if how.faults.is_stopped() {
+            tracing::warn!("camera client {from}: the stream is stopped (fault); closed");
+            continue;
+        }
         tracing::info!("camera client {from}");
         // A small send buffer: a client that reads only when it looks (the companion) holds
         // the renderer in its write instead of having frames rendered ahead for nothing.
@@ -113,8 +150,8 @@ pub fn serve_view(
             tracing::warn!("camera client {from}: send buffer: {e}");
         }
         let client: TcpStream = client.into();
-        let (view, clock) = (view.clone(), clock.clone());
-        std::thread::spawn(move || stream(client, &clock, &view, &k, rate_hz, max_frames));
+        let (view, clock, how) = (view.clone(), clock.clone(), how.clone());
+        std::thread::spawn(move || stream(client, &clock, &view, &k, &how));
     }
 }
 
@@ -130,5 +167,10 @@ pub fn serve(
 ) -> std::io::Result<()> {
     let scene = Arc::new(scene);
     let view: View = Arc::new(move || (scene.clone(), pose));
-    serve_view(listener, clock, view, k, rate_hz, max_frames)
+    let how = Streaming {
+        rate_hz,
+        max_frames,
+        faults: CameraFaults::default(),
+    };
+    serve_view(listener, clock, view, k, how)
 }

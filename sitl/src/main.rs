@@ -202,6 +202,15 @@ enum Command {
         /// Turn the attitude and drift compensation off, to measure what it gives.
         #[arg(long)]
         no_compensation: bool,
+        /// A fault that strikes two seconds into the first harvest (README, "Faults").
+        #[arg(long, value_enum)]
+        fault: Option<avoharvest_sitl::demo::Fault>,
+        /// Share of frames lost each way on the companion's link to the autopilot (0..0.9).
+        #[arg(long, default_value_t = 0.0)]
+        link_loss: f64,
+        /// Extra one-way delay on that link (ms, at most 2000).
+        #[arg(long, default_value_t = 0)]
+        latency_ms: u64,
         /// Print the summary as one JSON object.
         #[arg(long)]
         json: bool,
@@ -574,10 +583,19 @@ async fn main() -> Result<()> {
             fruits,
             report,
             no_compensation,
+            fault,
+            link_loss,
+            latency_ms,
             json,
         } => {
             if !(1..=20).contains(&fruits) {
                 anyhow::bail!("--fruits must be in 1..=20 (got {fruits})");
+            }
+            if !(0.0..=0.9).contains(&link_loss) {
+                anyhow::bail!("--link-loss must be in 0..=0.9 (got {link_loss})");
+            }
+            if latency_ms > 2000 {
+                anyhow::bail!("--latency-ms must be at most 2000 (got {latency_ms})");
             }
             let mut v = avoharvest::load_validated(config.as_deref(), None)?;
             // The flag turns it off; the configuration may have it off already.
@@ -591,7 +609,12 @@ async fn main() -> Result<()> {
                 fruits,
                 mission,
                 report_dir: Some(report.clone()),
-                fault: None,
+                fault,
+                conditions: avoharvest_sitl::demo::Conditions {
+                    loss: link_loss,
+                    latency_ms,
+                    full_disk: false,
+                },
             };
             let s = avoharvest_sitl::demo::run(v, pipeline, cfg, say).await?;
             if json {

@@ -2,66 +2,28 @@
 //! library entry point, linked to the mock autopilot over TCP, the camera over TCP and the
 //! servos over a pseudo-terminal, started and watched from a ground station over UDP through
 //! the autopilot's routing; judged by the world's physics.
+//! The faults that strike in the middle of a mission are `faults.rs`.
 //!
 //! Real time on two cores: the tests take turns (one lock), and the test binary is their own
 //! (cargo runs test binaries one at a time), so nothing CPU-heavy runs beside them.
 
+#[path = "support/flight.rs"]
+mod flight;
+
 use avoharvest::link::codec::text;
-use avoharvest::mission::file::Mission;
-use avoharvest::perception::decode::DecodeSettings;
-use avoharvest::perception::detector::Detector;
-use avoharvest::perception::pipeline::Pipeline;
 use avoharvest::tlog::plot::{draw_all, ALTITUDE_PNG, ATTITUDE_PNG, TIMELINE_PNG, TRACK_PNG};
 use avoharvest::tlog::read::{read_all, Record};
 use avoharvest::tlog::series::FlightSeries;
 use avoharvest::tlog::summary::{summarise_bytes, summarise_file_with};
-use avoharvest_sitl::demo::{self, DemoConfig, DemoSummary, Fault};
+use avoharvest_sitl::demo::Conditions;
+use flight::{fly, short_mission};
 use mavlink::dialects::ardupilotmega::MavMessage;
-use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-
-static TURN: Mutex<()> = Mutex::new(());
-
-/// Fruits per tree, and the seed: a tree whose first fruit needs one reposition.
-const FRUITS: usize = 6;
-const SEED: u64 = 1;
-/// The arms stow within this of a fault (s): the sequence opens the hands and stows at servo
-/// speed; the physics allows 3 s before any motion counts as a violation.
-const STOW_WITHIN_S: f64 = 3.0;
-
-fn short_mission() -> Mission {
-    Mission::load(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../mission/short.yaml"))
-        .expect("mission/short.yaml")
-}
-
-fn fly(fault: Option<Fault>, name: &str) -> (DemoSummary, PathBuf) {
-    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
-    let v = avoharvest::load_validated(None, None).unwrap();
-    let detector = Detector::builtin(DecodeSettings::default()).unwrap();
-    let pipeline = Pipeline::new(detector, v.clone());
-    let dir =
-        std::env::temp_dir().join(format!("avoharvest-mission-{}-{name}", std::process::id()));
-    let cfg = DemoConfig {
-        seed: SEED,
-        fruits: FRUITS,
-        mission: short_mission(),
-        report_dir: Some(dir.clone()),
-        fault,
-    };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    let s = rt
-        .block_on(demo::run(v, pipeline, cfg, |l| eprintln!("{l}")))
-        .unwrap();
-    (s, dir)
-}
+use std::path::Path;
 
 #[test]
 fn a_short_mission_harvests_reports_and_lands() {
-    let (s, dir) = fly(None, "short");
+    let flight = fly(None, Conditions::default(), "short");
+    let (s, dir) = (flight.summary, flight.dir);
     eprintln!("{}", serde_json::to_string_pretty(&s).unwrap());
     // The ground station saw the whole command protocol: progress, then one final ACCEPTED.
     assert_eq!(s.final_ack, "MAV_RESULT_ACCEPTED");
@@ -292,41 +254,4 @@ fn log_plots_are_drawn(dir: &Path) {
             colours.len()
         );
     }
-}
-
-/// A fault two seconds into the first harvest: the arms stow within the physics' grace and
-/// stand still, no setpoint follows, and the ground station gets one final ack.
-fn fault_is_safe(fault: Fault, final_ack: &str, end: &str) {
-    let (s, dir) = fly(Some(fault), &format!("{fault:?}"));
-    let f = s.fault.as_ref().expect("the fault struck");
-    eprintln!("{fault:?}: {f:?}, final {}, {}", s.final_ack, s.mission_end);
-    assert_eq!(s.final_ack, final_ack);
-    assert!(s.mission_end.starts_with(end), "{}", s.mission_end);
-    let stowed = f.time_to_stowed_s.expect("the arms stowed");
-    // A mode change or a battery level reaches the companion with the telemetry.
-    assert!(
-        stowed <= fault.known_after_s() + STOW_WITHIN_S,
-        "stowed {stowed:.2} s after the fault"
-    );
-    assert_eq!(f.setpoints_after, 0, "setpoints after the fault");
-    if fault == Fault::Abort {
-        assert_eq!(f.abort_ack.as_deref(), Some("MAV_RESULT_ACCEPTED"));
-    }
-    assert_eq!(s.safety_violations, 0, "{:?}", s.violations);
-    let _ = std::fs::remove_dir_all(dir);
-}
-
-#[test]
-fn an_abort_from_the_ground_station_stows_the_arms_and_cancels() {
-    fault_is_safe(Fault::Abort, "MAV_RESULT_CANCELLED", "Cancelled");
-}
-
-#[test]
-fn a_pilot_takeover_mid_harvest_stows_the_arms_and_fails_the_mission() {
-    fault_is_safe(Fault::Takeover, "MAV_RESULT_FAILED", "Failed");
-}
-
-#[test]
-fn low_battery_mid_harvest_stows_the_arms_and_fails_the_mission() {
-    fault_is_safe(Fault::LowBattery, "MAV_RESULT_FAILED", "Failed");
 }

@@ -590,7 +590,10 @@ impl Sequence {
         // Every tool starts opening at once; the hands are then read back open, one after
         // the other but within the same tool time, before any arm moves.
         let by = now.offset_secs(f64::from(t) * 1e-3 + self.cfg.settle_s);
-        let mut ops = VecDeque::from(vec![Op::Opened(Tool::Fingers, by), Op::Opened(Tool::Jaw, by)]);
+        let mut ops = VecDeque::from(vec![
+            Op::Opened(Tool::Fingers, by),
+            Op::Opened(Tool::Jaw, by),
+        ]);
         for tool in [Tool::Wrist, Tool::Fingers, Tool::Jaw] {
             out.push(Action::MoveTool {
                 tool,
@@ -602,7 +605,8 @@ impl Sequence {
         let done: Vec<(ArmId, Trajectory)> = self.done.drain(..).collect();
         let home = ArmId::ALL.map(|a| {
             let p = self.plan.arm(a);
-            p.phase(Phase::Home).map_or(self.start[a as usize], Trajectory::last)
+            p.phase(Phase::Home)
+                .map_or(self.start[a as usize], Trajectory::last)
         });
         for (arm, traj) in unwinding(self.start, home, &done) {
             ops.push_back(Op::Undo(arm, traj));

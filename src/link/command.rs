@@ -1,5 +1,8 @@
 //! Command protocol (COMMAND_LONG / COMMAND_INT -> COMMAND_ACK) with MAVSDK-like retries:
-//! resend after 0.5 s without an answer, at most 3 resends; once the target answers
+//! resend after 0.5 s without an answer (MAVSDK's), at most 5 resends (MAVSDK makes 3): six
+//! sends span the link's 3 s timeout, so a radio that loses 30 % each way still gets a
+//! command through 98 % of the time (1 - 0.51^6), and a healthy one never waits longer;
+//! once the target answers
 //! `MAV_RESULT_IN_PROGRESS` it is working on it, so no more resends (a resend would restart
 //! it) and a longer timeout applies, renewed by each progress report.
 //! Pure state machine: the caller passes the time and does the sending.
@@ -23,7 +26,7 @@ impl Default for CommandPolicy {
     fn default() -> Self {
         Self {
             timeout_s: 0.5,
-            retries: 3,
+            retries: 5,
             in_progress_timeout_s: 3.0,
         }
     }
@@ -141,9 +144,11 @@ mod tests {
         assert_eq!(c.poll(ts(0.5)), CommandStep::Resend { confirmation: 1 });
         assert_eq!(c.poll(ts(1.0)), CommandStep::Resend { confirmation: 2 });
         assert_eq!(c.poll(ts(1.5)), CommandStep::Resend { confirmation: 3 });
+        assert_eq!(c.poll(ts(2.0)), CommandStep::Resend { confirmation: 4 });
+        assert_eq!(c.poll(ts(2.5)), CommandStep::Resend { confirmation: 5 });
         assert_eq!(
-            c.poll(ts(2.0)),
-            CommandStep::Done(CommandOutcome::TimedOut { sends: 4 })
+            c.poll(ts(3.0)),
+            CommandStep::Done(CommandOutcome::TimedOut { sends: 6 })
         );
     }
 

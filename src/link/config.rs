@@ -16,7 +16,8 @@ pub struct LinkConfig {
     pub system_id: u8,
     /// The companion's component id (MAV_COMP_ID_ONBOARD_COMPUTER = 191).
     pub component_id: u8,
-    /// Link lost after this long without an autopilot heartbeat (s).
+    /// Link lost after this long without a frame from the autopilot (its heartbeats, or any of
+    /// its frames once the link is up) (s).
     pub heartbeat_timeout_s: f64,
     /// Telemetry rates requested from the autopilot.
     pub stream_rates_hz: StreamRates,

@@ -8,7 +8,9 @@
 //!
 //! The camera stream and the servo bus are opened at the first start, not at launch: the
 //! service runs (and answers the ground station) without them, and a start without them is
-//! refused with the reason. While a mission runs, further starts are refused; an abort
+//! refused with the reason. Every start checks them first (each servo answers, both arms are
+//! stowed, the camera streams): a start after a servo or camera fault is
+//! refused, with the reason, until it is mended. While a mission runs, further starts are refused; an abort
 //! (`MAV_CMD_USER_2`) is the link's, which stops everything at once.
 
 use mavlink::dialects::ardupilotmega::{MavResult, MavSeverity};
@@ -20,23 +22,29 @@ use tokio::sync::mpsc;
 use crate::link::driver::{StartError, Tlog};
 use crate::link::{LinkHandle, OperatorRequest};
 use crate::mission::file::Mission;
-use crate::mission::frames::CameraStream;
+use crate::mission::frames::{CameraStream, Frames};
 use crate::mission::runner::{self, Crew, MissionEnd, MissionReport, Note};
 use crate::model::frames::Mounting;
-use crate::model::robot::ArmId;
+use crate::model::robot::{ArmId, Joints};
 use crate::params::Params;
 use crate::perception::pipeline::Pipeline;
 use crate::plan::Planner;
-use crate::servo::arms::{ArmActuator, ServoArms};
+use crate::servo::arms::{ArmActuator, ServoArms, Tool};
 use crate::servo::bus::ServoBus;
 use crate::servo::map::ServoMap;
-use crate::time::SharedClock;
+use crate::time::{SharedClock, Timestamp};
 use crate::Validated;
 
 /// Time given to the arms to stow when the servo bus is opened (ms).
 const STOW_MS: u16 = 1000;
 /// How long opening the camera stream may take (s).
 const CONNECT_S: f64 = 2.0;
+/// An arm joint this close to home is stowed (deg): twenty servo steps, the SITL judge's
+/// tolerance too.
+const STOWED_DEG: f64 = 5.0;
+/// How long the check before a mission waits for a frame (s): well inside the link's wait
+/// for the engine's first answer (two seconds), many frame periods of any camera.
+const CHECK_FRAME_S: f64 = 1.0;
 
 /// What the engine tells its owner.
 #[derive(Debug, Clone)]
@@ -134,6 +142,7 @@ impl Engine {
                 0 => self.link.param("AVO_MAX_FRUITS").max(0.0) as u32,
                 n => n,
             };
+            let stops_at_start = self.link.safety().stops;
             let job = launch(
                 (self.v.clone(), self.pipeline.clone(), self.link.clone()),
                 self.events.clone(),
@@ -146,7 +155,12 @@ impl Engine {
                 tokio::select! {
                     done = &mut job => break done,
                     Some(other) = requests.recv() => {
-                        let why = "AvoHarvest: a mission is running; abort it first (MAV_CMD_USER_2)";
+                        // Stopped (an abort, a safety stop) but still stowing, or running.
+                        let why = if self.link.safety().stopped_since(stops_at_start) {
+                            "AvoHarvest: the last mission is still stowing its arms; start again in a moment"
+                        } else {
+                            "AvoHarvest: a mission is running; abort it first (MAV_CMD_USER_2)"
+                        };
                         let _ = other.reply.send((MavResult::MAV_RESULT_TEMPORARILY_REJECTED, why.into()));
                     }
                 }
@@ -197,13 +211,22 @@ impl Engine {
                 ))
             }
         };
-        if self.hardware.is_none() {
-            let v = self.v.clone();
-            let opened = tokio::task::spawn_blocking(move || open_hardware(&v))
-                .await
-                .map_err(|e| (MavResult::MAV_RESULT_FAILED, e.to_string()))?;
-            self.hardware = Some(opened.map_err(|why| (MavResult::MAV_RESULT_DENIED, why))?);
-        }
+        // The hardware is opened at the first start and checked at every start: a servo
+        // that stopped answering or a camera that stopped streaming refuses the start, and
+        // is opened afresh at the next one (a replugged cable is found again).
+        let v = self.v.clone();
+        let kept = self.hardware.take();
+        let now = self.link.now();
+        let checked = tokio::task::spawn_blocking(move || {
+            let mut hw = match kept {
+                Some(hw) => hw,
+                None => open_hardware(&v)?,
+            };
+            check_hardware(&mut hw, v.robot.homes(), now).map(|()| hw)
+        })
+        .await
+        .map_err(|e| (MavResult::MAV_RESULT_FAILED, e.to_string()))?;
+        self.hardware = Some(checked.map_err(|why| (MavResult::MAV_RESULT_DENIED, why))?);
         Ok(mission)
     }
 }
@@ -283,6 +306,47 @@ impl Engine {
         let _ = self.link.status_text(severity, &text);
         let _ = self.link.operator_done(result);
     }
+}
+
+/// Before a mission: every servo answers a position read (both arms and the three tools),
+/// both arms are stowed (`homes`: gripper, fixer), and the camera hands out a fresh frame.
+fn check_hardware(hw: &mut Hardware, homes: [Joints; 2], now: Timestamp) -> Result<(), String> {
+    for id in ArmId::ALL {
+        let q = hw
+            .arms
+            .read_arm(id)
+            .map_err(|e| format!("cannot harvest: the {} does not answer: {e}", id.name()))?;
+        let home = &homes[id as usize];
+        if let Some((j, off)) = q
+            .iter()
+            .zip(home.iter())
+            .map(|(a, b)| (a - b).abs().to_degrees())
+            .enumerate()
+            .find(|(_, off)| *off > STOWED_DEG)
+        {
+            return Err(format!(
+                "cannot harvest: the {} is not stowed (joint {} is {off:.0} deg from home): \
+                 the last harvest left it out; look at it before flying",
+                id.name(),
+                j + 1
+            ));
+        }
+    }
+    for (tool, name) in [
+        (Tool::Fingers, "gripper's fingers"),
+        (Tool::Wrist, "gripper's wrist"),
+        (Tool::Jaw, "fixer's jaw"),
+    ] {
+        hw.arms
+            .read_tool(tool)
+            .map_err(|e| format!("cannot harvest: the {name} does not answer: {e}"))?;
+    }
+    // Only that it streams: its depth is judged at the looks, in front of the tree (on the
+    // ground, or facing the sky, a camera may rightly see nothing within range).
+    hw.frames
+        .fresh(now, Duration::from_secs_f64(CHECK_FRAME_S))
+        .map_err(|e| format!("cannot harvest: no frame from the camera: {e}"))?;
+    Ok(())
 }
 
 /// Opens the camera stream and the servo bus, and stows the arms.

@@ -54,6 +54,9 @@ const RETURN_M: f64 = 0.1;
 const FRAME_TIMEOUT_S: f64 = 5.0;
 /// Frames a look asks for before the mission gives up on the camera.
 const FRAME_TRIES: u32 = 3;
+/// A frame with depth on less than this share of its pixels is a camera fault: at the
+/// arms' working distance the tree fills the view.
+const MIN_DEPTH_SHARE: f64 = 0.01;
 /// How long a look waits for telemetry covering the frame's capture (s).
 const POSE_WAIT_S: f64 = 0.5;
 /// Settling after a reposition or a harvest, before looking (s, beyond the travel).
@@ -617,11 +620,23 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         let mut tries = 0;
         let frame = loop {
             tries += 1;
-            match self
+            let got = self
                 .crew
                 .frames
                 .fresh(asked, Duration::from_secs_f64(FRAME_TIMEOUT_S))
-            {
+                .map_err(|e| e.to_string())
+                .and_then(|f| match f.valid_depth_share() {
+                    // A depth sensor that stopped seeing would otherwise look like a tree
+                    // without fruit.
+                    share if share < MIN_DEPTH_SHARE => Err(format!(
+                        "frame {} has depth on {:.1} % of its pixels (the depth sensor is not \
+                         seeing)",
+                        f.seq,
+                        share * 100.0
+                    )),
+                    _ => Ok(f),
+                });
+            match got {
                 Ok(f) => break f,
                 Err(e) if tries < FRAME_TRIES => {
                     self.check_safety()?;
@@ -881,10 +896,23 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         let clock = link.clock().clone();
         let outcome = runner::run(&mut seq, self.crew.arms, clock.as_ref(), &mut aloft);
         let stopped = aloft.stopped().cloned();
+        // When the arms could not stow, why (a stalled or silent servo) is what the operator
+        // must read: it is in the sequence's log.
+        let stow = |stowed: bool| match seq
+            .log()
+            .iter()
+            .rev()
+            .find_map(|(_, l)| l.strip_prefix("stowing failed: "))
+        {
+            Some(why) if !stowed => format!("stowed: false, stowing failed: {why}"),
+            _ => format!("stowed: {stowed}"),
+        };
         let words = match &outcome {
             Outcome::Completed => "completed".to_string(),
-            Outcome::Failed { why, stowed } => format!("failed ({why}); stowed: {stowed}"),
-            Outcome::Aborted { reason, stowed } => format!("aborted ({reason}); stowed: {stowed}"),
+            Outcome::Failed { why, stowed } => format!("failed ({why}); {}", stow(*stowed)),
+            Outcome::Aborted { reason, stowed } => {
+                format!("aborted ({reason}); {}", stow(*stowed))
+            }
         };
         let home_s = self.elapsed();
         let rec = &mut self.report.fruits[rec_i];

@@ -72,6 +72,17 @@ pub struct RgbdFrame {
     pub seq: u32,
 }
 
+impl RgbdFrame {
+    /// Share of the pixels with a depth reading (0..1; 0 for an empty frame).
+    pub fn valid_depth_share(&self) -> f64 {
+        if self.depth.is_empty() {
+            return 0.0;
+        }
+        let valid = self.depth.iter().filter(|&&d| d != 0).count();
+        valid as f64 / self.depth.len() as f64
+    }
+}
+
 /// A frame could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
@@ -459,6 +470,16 @@ mod tests {
             capture: Timestamp::from_unix_us(1_797_000_000_123_456),
             seq: 7,
         }
+    }
+
+    #[test]
+    fn the_valid_depth_share_counts_pixels_with_a_reading() {
+        let mut f = frame();
+        assert!((f.valid_depth_share() - 5.0 / 6.0).abs() < 1e-12);
+        f.depth.fill(0);
+        assert_eq!(f.valid_depth_share(), 0.0);
+        f.depth.clear();
+        assert_eq!(f.valid_depth_share(), 0.0);
     }
 
     #[test]

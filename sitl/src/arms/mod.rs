@@ -106,9 +106,10 @@ pub const STOW_TOLERANCE_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
 pub const TRANSLATING_SPEED_MPS: f64 = 0.25;
 /// Time after an abort in which the arms may still move (s): the hands open, then the arms
 /// unwind one at a time along the paths they came (the only checked ones). From the middle
-/// of a harvest that is four moves back, both arms' approaches among them: 3.3-3.7 s on
-/// servos that keep time (`tests/harvest.rs` aborts at every step), with margin for the bus.
-pub const ABORT_GRACE_S: f64 = 4.0;
+/// of a harvest that is four moves back, both arms' approaches among them: at most 3.65 s on
+/// servos that keep time (`tests/harvest.rs` aborts at every step), 4.2 s measured over the
+/// emulated bus (a read-back at every waypoint), with margin.
+pub const ABORT_GRACE_S: f64 = 4.5;
 /// Joint motion after the grace that still counts as standing still (rad; 1°: servo jitter
 /// of a few 0.24° steps).
 pub const SETTLE_TOLERANCE_RAD: f64 = std::f64::consts::PI / 180.0;

@@ -25,13 +25,14 @@ pub mod sim;
 pub mod world;
 
 use anyhow::{bail, Context, Result};
-use avoharvest::link::codec::{decode, encode, text};
+use avoharvest::link::codec::{decode, encode};
 use avoharvest::link::flavour::Flavour;
 use avoharvest::mission::engine::{self, EngineEvent};
 use avoharvest::mission::file::{Mission, Station};
 use avoharvest::mission::runner::{FruitOutcome, MissionReport, PhaseRecord};
 use avoharvest::params::Params;
 use avoharvest::perception::pipeline::Pipeline;
+use avoharvest::tlog::lines::Reassembler;
 use avoharvest::tlog::TlogWriter;
 use avoharvest::Validated;
 use mavlink::dialects::ardupilotmega::{self as apm, MavCmd, MavMessage, MavResult};
@@ -44,6 +45,8 @@ use std::time::{Duration, Instant};
 use tokio::net::UdpSocket;
 
 use crate::arms::Outcome;
+use crate::autopilot::Faults as LinkFaults;
+use crate::servos::Faults as ServoFaults;
 use sim::Sim;
 use world::{World, WorldFruit};
 
@@ -69,10 +72,12 @@ pub struct DemoConfig {
     pub report_dir: Option<PathBuf>,
     /// A fault injected two seconds into the first harvest (arms out), if any.
     pub fault: Option<Fault>,
+    /// Conditions for the whole flight.
+    pub conditions: Conditions,
 }
 
 /// What can strike in the middle of a harvest.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Fault {
     /// The operator presses abort (`MAV_CMD_USER_2` from the ground station).
@@ -81,18 +86,86 @@ pub enum Fault {
     Takeover,
     /// The battery falls below `AVO_LOW_BATT` (to 15 %).
     LowBattery,
+    /// Nothing gets through the companion's link to the autopilot for [`LINK_CUT_S`].
+    LinkCut,
+    /// The autopilot's position estimate jumps [`GLITCH_M`] sideways for [`GLITCH_S`] (a GPS
+    /// glitch): to the companion the vehicle drifted out of its hover tolerance.
+    GpsGlitch,
+    /// A gripper-arm servo ([`FAULTY_SERVO`]) stops answering; it still obeys commands.
+    ServoSilent,
+    /// It answers every request with a wrong checksum.
+    ServoGarbled,
+    /// It stalls: each move covers only [`STALL_TRAVEL`] of the way to its goal.
+    ServoStall,
+    /// The camera stream stops (the cable is out).
+    CameraStop,
+    /// The camera's frames come without depth.
+    NoDepth,
 }
 
 impl Fault {
     /// How long after it strikes the companion can know of it at the latest (s): an abort
-    /// at once, a mode change or a battery level with the telemetry.
-    pub fn known_after_s(self) -> f64 {
+    /// at once; a mode change, a battery level or a position with the telemetry; a link cut
+    /// after the heartbeat timeout (`link.heartbeat_timeout_s`); a servo fault when a step
+    /// fails to verify, at most the longest arm phase and `settle_s` after it strikes; a
+    /// camera fault at the next look, after the harvest under way.
+    pub fn known_after_s(self, v: &Validated) -> f64 {
+        let seq = v.config.harvest.sequence();
         match self {
             Fault::Abort => 0.0,
-            Fault::Takeover | Fault::LowBattery => TELEMETRY_DELAY_S,
+            Fault::Takeover | Fault::LowBattery | Fault::GpsGlitch => TELEMETRY_DELAY_S,
+            Fault::LinkCut => v.config.link.heartbeat_timeout_s + LINK_TICK_S,
+            Fault::ServoSilent | Fault::ServoGarbled | Fault::ServoStall => {
+                LONGEST_PHASE_S + seq.settle_s
+            }
+            Fault::CameraStop | Fault::NoDepth => 0.0,
         }
     }
+
+    /// The link's rules stop the setpoints for this fault (the others leave the vehicle
+    /// held where it is).
+    pub fn stops_setpoints(self) -> bool {
+        matches!(
+            self,
+            Fault::Abort | Fault::Takeover | Fault::LowBattery | Fault::LinkCut
+        )
+    }
+
+    /// The fault ends the harvest under way: the arms stow because of it (a camera fault
+    /// shows only at the next look, with the arms already home).
+    pub fn stows(self) -> bool {
+        !matches!(self, Fault::CameraStop | Fault::NoDepth)
+    }
 }
+
+/// Conditions for the whole flight: the faults that do not strike at one moment.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Conditions {
+    /// Share of frames lost each way on the companion's link to the autopilot (0..1).
+    pub loss: f64,
+    /// Extra one-way delay on that link (ms).
+    pub latency_ms: u64,
+    /// The companion's tlog is on a full disk (`/dev/full`): every write fails.
+    pub full_disk: bool,
+}
+
+/// A disk that is always full: every write fails with "no space left on device".
+const FULL_DISK: &str = "/dev/full";
+/// How long a [`Fault::LinkCut`] lasts (s).
+pub const LINK_CUT_S: f64 = 5.0;
+/// How far a [`Fault::GpsGlitch`] moves the position estimate (m, east), and for how long (s).
+pub const GLITCH_M: f64 = 0.3;
+/// See [`GLITCH_M`].
+pub const GLITCH_S: f64 = 2.0;
+/// The servo a servo fault strikes: the gripper arm's second joint (`servos.map`).
+pub const FAULTY_SERVO: u8 = 3;
+/// Share of each move a stalled servo covers.
+pub const STALL_TRAVEL: f64 = 0.3;
+/// The link core's tick (s): a timeout is seen at most this late.
+const LINK_TICK_S: f64 = 0.02;
+/// The longest arm phase of a plan (s): an approach from stowed across the joint ranges at
+/// `harvest.planner.joint_speed_deg_s` (180 deg at 180 deg/s), with margin.
+const LONGEST_PHASE_S: f64 = 1.5;
 
 /// What a fault led to.
 #[derive(Debug, Clone, Serialize)]
@@ -106,8 +179,11 @@ pub struct FaultReport {
     /// From the fault to both arms stowed (as the servos really are), if they got there (s).
     pub time_to_stowed_s: Option<f64>,
     /// Setpoints the autopilot received from 0.5 s after the companion could know of the
-    /// fault (at once for an abort, [`TELEMETRY_DELAY_S`] later for telemetry) to the end.
+    /// fault ([`Fault::known_after_s`]) to the end.
     pub setpoints_after: u64,
+    /// The answer to a start the ground station sent once the mission had ended: the
+    /// COMMAND_ACK result and the companion's last STATUSTEXT before it (a refusal's reason).
+    pub restart: Option<(String, String)>,
 }
 
 /// The longest a mode change or a battery level takes to reach the companion (s): ArduPilot
@@ -190,6 +266,8 @@ pub struct DemoSummary {
     pub progress_acks: usize,
     /// STATUSTEXT messages the ground station received from the companion.
     pub status_texts: usize,
+    /// Those messages, in order.
+    pub ground_texts: Vec<String>,
     /// Distinct fruits the companion saw.
     pub fruits_seen: u32,
     /// Fruits it attempted.
@@ -241,37 +319,6 @@ fn command(cmd: MavCmd, p1: f32, p2: f32, confirmation: u8) -> MavMessage {
     })
 }
 
-/// Reassembles STATUSTEXT chunks (MAVLink 2 `id`/`chunk_seq`) into lines.
-#[derive(Default)]
-struct Texts {
-    partial: Vec<(u16, String)>,
-}
-
-impl Texts {
-    fn push(&mut self, s: &apm::STATUSTEXT_DATA) -> Option<String> {
-        let piece = text(&s.text);
-        let last = piece.len() < 50;
-        if s.id == 0 {
-            return Some(piece);
-        }
-        let entry = match self.partial.iter_mut().find(|(id, _)| *id == s.id) {
-            Some(e) => e,
-            None => {
-                self.partial.push((s.id, String::new()));
-                let n = self.partial.len();
-                &mut self.partial[n - 1]
-            }
-        };
-        entry.1.push_str(&piece);
-        if last {
-            let line = entry.1.clone();
-            self.partial.retain(|(id, _)| *id != s.id);
-            return Some(line);
-        }
-        None
-    }
-}
-
 /// Flies `cfg.mission` on a fresh world; `say` gets the live display's lines.
 pub async fn run(
     v: Validated,
@@ -306,6 +353,12 @@ pub async fn run(
     )
     .await?;
     let world = sim.world.clone();
+    let link_faults = LinkFaults {
+        loss: cfg.conditions.loss,
+        latency_ms: cfg.conditions.latency_ms,
+        cut: false,
+    };
+    sim.mock.set_faults(link_faults);
     say(&format!(
         "world: {} tree(s), {} fruit each (seed {}); autopilot tcp 127.0.0.1:{port}, camera tcp {}, servos {}",
         cfg.mission.stations.len(),
@@ -321,11 +374,12 @@ pub async fn run(
     companion_cfg.config.link.params_file = None;
     companion_cfg.config.camera.stream = sim.camera.to_string();
     companion_cfg.config.servos.port = sim.pty.path().display().to_string();
+    if let Some(d) = &cfg.report_dir {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
     let tlog = match &cfg.report_dir {
-        Some(d) => {
-            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-            Some(TlogWriter::create(&d.join("companion.tlog"))?)
-        }
+        _ if cfg.conditions.full_disk => Some(TlogWriter::create(std::path::Path::new(FULL_DISK))?),
+        Some(d) => Some(TlogWriter::create(&d.join("companion.tlog"))?),
         None => None,
     };
     let mut companion = engine::start(
@@ -354,13 +408,15 @@ pub async fn run(
     .context("the companion's heartbeat never reached the ground station")??;
     // As an operator would: press the button once the companion has its telemetry.
     let link = companion.link.clone();
+    // Attitude at 50 Hz (40 Hz counts), less what a lossy link drops.
+    let attitude_hz = 40.0 * (1.0 - cfg.conditions.loss);
     crate::flight::until("the companion's telemetry", 15.0, || {
         link.status().link_up
             && link
                 .status()
                 .rates_hz
                 .iter()
-                .any(|(n, hz)| *n == "ATTITUDE" && *hz >= 40.0)
+                .any(|(n, hz)| *n == "ATTITUDE" && *hz >= attitude_hz)
     })
     .await?;
     say("ground station: companion seen through the autopilot; sending MAV_CMD_USER_1 (mission 1)");
@@ -374,8 +430,9 @@ pub async fn run(
     gcs.send_to(&encode(header, &start), mock_addr).await?;
 
     let deadline = cfg.mission.limits.time_budget_s + GRACE_S;
-    let mut texts = Texts::default();
+    let mut texts = Reassembler::default();
     let (mut progress_acks, mut status_texts, mut pct) = (0usize, 0usize, 0u8);
+    let mut ground_texts = Vec::new();
     let mut first_answer = false;
     let mut resends = 0u8;
     let mut track = Vec::new();
@@ -385,14 +442,20 @@ pub async fn run(
     let mut fault_due: Option<f64> = None;
     let mut fault: Option<FaultReport> = None;
     let mut setpoints_at_fault: Option<u64> = None;
+    let mut cut_until: Option<f64> = None;
     let final_ack = loop {
         let el = mission_t0.elapsed().as_secs_f64();
         if let (Some(due), Some(kind), None) = (fault_due, cfg.fault, &fault) {
             if el >= due {
                 say(&format!("[{el:5.1} s] world: fault {kind:?}"));
-                // The companion can know of a telemetry fault only from the telemetry: the
-                // judge's grace starts when it could.
-                world.abort_at(clock.now().offset_secs(kind.known_after_s()));
+                // The companion can know of a fault only when it shows (the telemetry, a
+                // timeout, a failed read-back): the judge's grace starts when it could. A
+                // glitch ends the harvest, not the mission, and a camera fault shows after
+                // the harvest: the arms may move again after those.
+                if kind.stows() && kind != Fault::GpsGlitch {
+                    world.abort_at(clock.now().offset_secs(kind.known_after_s(&v)));
+                }
+                let servo = |f: ServoFaults| sim.servos.set_faults(FAULTY_SERVO, f);
                 match kind {
                     Fault::Abort => {
                         let abort = command(MavCmd::MAV_CMD_USER_2, 0.0, 0.0, 0);
@@ -400,6 +463,37 @@ pub async fn run(
                     }
                     Fault::Takeover => sim.mock.pilot_mode(Flavour::ArduPilot.hold_mode()),
                     Fault::LowBattery => sim.mock.set_battery(15.0),
+                    Fault::LinkCut => {
+                        sim.mock.set_faults(LinkFaults {
+                            cut: true,
+                            ..link_faults
+                        });
+                        cut_until = Some(el + LINK_CUT_S);
+                    }
+                    Fault::GpsGlitch => {
+                        sim.mock
+                            .gps_glitch(nalgebra::Vector3::new(0.0, GLITCH_M, 0.0), GLITCH_S);
+                    }
+                    Fault::ServoSilent => {
+                        servo(ServoFaults {
+                            no_reply: true,
+                            ..ServoFaults::default()
+                        });
+                    }
+                    Fault::ServoGarbled => {
+                        servo(ServoFaults {
+                            bad_checksum: true,
+                            ..ServoFaults::default()
+                        });
+                    }
+                    Fault::ServoStall => {
+                        servo(ServoFaults {
+                            stall_travel: Some(STALL_TRAVEL),
+                            ..ServoFaults::default()
+                        });
+                    }
+                    Fault::CameraStop => sim.camera_faults.stop(),
+                    Fault::NoDepth => sim.camera_faults.lose_depth(),
                 }
                 fault = Some(FaultReport {
                     fault: kind,
@@ -407,11 +501,17 @@ pub async fn run(
                     abort_ack: None,
                     time_to_stowed_s: None,
                     setpoints_after: 0,
+                    restart: None,
                 });
             }
         }
+        if cut_until.is_some_and(|t| el >= t) {
+            say(&format!("[{el:5.1} s] world: the link is back"));
+            sim.mock.set_faults(link_faults);
+            cut_until = None;
+        }
         if let Some(f) = &mut fault {
-            let known = f.fault.known_after_s();
+            let known = f.fault.known_after_s(&v);
             if setpoints_at_fault.is_none() && el >= f.at_s + known + IN_FLIGHT_S {
                 setpoints_at_fault = Some(sim.mock.state().setpoints);
             }
@@ -466,8 +566,9 @@ pub async fn run(
                 }
             }
             MavMessage::STATUSTEXT(s) => {
-                if let Some(line) = texts.push(&s) {
+                if let Some(line) = texts.push(h.system_id, h.component_id, &s) {
                     status_texts += 1;
+                    ground_texts.push(line.clone());
                     if fault_due.is_none() && line.contains("harvesting fruit") {
                         fault_due = Some(el + FAULT_DELAY_S);
                     }
@@ -478,20 +579,18 @@ pub async fn run(
         }
     };
     say(&format!("ground station: final COMMAND_ACK {final_ack:?}"));
-    // An abort's own ack follows the start's CANCELLED: keep listening a moment for it.
-    if let Some(f) = fault.as_mut().filter(|f| f.fault == Fault::Abort) {
-        let until = Instant::now() + Duration::from_secs(2);
-        while f.abort_ack.is_none() && Instant::now() < until {
-            let Ok(Ok((n, _))) =
-                tokio::time::timeout(Duration::from_millis(100), gcs.recv_from(&mut buf)).await
-            else {
-                continue;
-            };
-            if let Ok((h, MavMessage::COMMAND_ACK(a))) = decode(&buf[..n]) {
-                if h.component_id == COMPANION && a.command == MavCmd::MAV_CMD_USER_2 {
-                    f.abort_ack = Some(format!("{:?}", a.result));
-                }
-            }
+    // An abort's own ack (and its STATUSTEXT) follows the start's CANCELLED: keep listening a
+    // moment for them.
+    if let Some(f) = fault
+        .as_mut()
+        .filter(|f| f.fault == Fault::Abort && f.abort_ack.is_none())
+    {
+        if let Some((result, said)) =
+            ground_answer(&gcs, &mut texts, MavCmd::MAV_CMD_USER_2, 2.0).await
+        {
+            f.abort_ack = Some(result);
+            status_texts += said.len();
+            ground_texts.extend(said);
         }
     }
 
@@ -522,6 +621,28 @@ pub async fn run(
         let now = sim.mock.state().setpoints;
         f.setpoints_after = now.saturating_sub(setpoints_at_fault.unwrap_or(now));
     }
+    // After a fault, the next start: refused while the fault stands (a servo, the camera,
+    // the battery), allowed otherwise; one that starts is aborted at once.
+    if let Some(f) = fault.as_mut() {
+        let again = command(MavCmd::MAV_CMD_USER_1, 1.0, 0.0, 0);
+        gcs.send_to(&encode(header, &again), mock_addr).await?;
+        let answer = ground_answer(&gcs, &mut texts, MavCmd::MAV_CMD_USER_1, 10.0)
+            .await
+            .map(|(r, said)| (r, said.join(" | ")));
+        say(&format!(
+            "ground station: a new start after the fault: {answer:?}"
+        ));
+        if answer
+            .as_ref()
+            .is_some_and(|a| a.0 == "MAV_RESULT_IN_PROGRESS")
+        {
+            let abort = command(MavCmd::MAV_CMD_USER_2, 0.0, 0.0, 0);
+            gcs.send_to(&encode(header, &abort), mock_addr).await?;
+            ground_answer(&gcs, &mut texts, MavCmd::MAV_CMD_USER_2, 10.0).await;
+        }
+        f.restart = answer;
+    }
+
     // Let the last steps settle in the physics, then stop the world.
     tokio::time::sleep(Duration::from_millis(200)).await;
     companion.link.shutdown().await;
@@ -532,6 +653,7 @@ pub async fn run(
         final_ack: format!("{final_ack:?}"),
         progress_acks,
         status_texts,
+        ground_texts,
         track,
         sent_at,
     };
@@ -551,6 +673,51 @@ pub async fn run(
     }
     say(&format!("demo done in {:.0} s", t0.elapsed().as_secs_f64()));
     Ok(summary)
+}
+
+/// The companion's answer to `cmd` within `secs`: its final COMMAND_ACK result, or
+/// `MAV_RESULT_IN_PROGRESS` once it says a mission started; with the STATUSTEXT lines it
+/// sent meanwhile (and for half a second after a final answer: a refusal's reason may
+/// follow it).
+async fn ground_answer(
+    gcs: &UdpSocket,
+    texts: &mut Reassembler,
+    cmd: MavCmd,
+    secs: f64,
+) -> Option<(String, Vec<String>)> {
+    let mut buf = vec![0u8; 4096];
+    let (mut said, mut result) = (Vec::new(), None);
+    let mut until = Instant::now() + Duration::from_secs_f64(secs);
+    while Instant::now() < until {
+        let Ok(Ok((n, _))) =
+            tokio::time::timeout(Duration::from_millis(100), gcs.recv_from(&mut buf)).await
+        else {
+            continue;
+        };
+        let answer = match decode(&buf[..n]) {
+            Ok((h, MavMessage::STATUSTEXT(s))) if h.component_id == COMPANION => {
+                let Some(line) = texts.push(h.system_id, h.component_id, &s) else {
+                    continue;
+                };
+                let started = line.contains("started");
+                said.push(line);
+                started.then_some(MavResult::MAV_RESULT_IN_PROGRESS)
+            }
+            Ok((h, MavMessage::COMMAND_ACK(a)))
+                if h.component_id == COMPANION
+                    && a.command == cmd
+                    && a.result != MavResult::MAV_RESULT_IN_PROGRESS =>
+            {
+                Some(a.result)
+            }
+            _ => None,
+        };
+        if let (Some(r), None) = (answer, &result) {
+            result = Some(format!("{r:?}"));
+            until = Instant::now() + Duration::from_millis(500);
+        }
+    }
+    result.map(|r| (r, said))
 }
 
 /// Which harvest attempt (or phase) was under way `t_s` after the start, in words.
@@ -583,6 +750,7 @@ struct Ground {
     final_ack: String,
     progress_acks: usize,
     status_texts: usize,
+    ground_texts: Vec<String>,
     track: Vec<[f64; 4]>,
     /// When it sent the start.
     sent_at: avoharvest::time::Timestamp,
@@ -600,6 +768,7 @@ fn summarise(
         final_ack,
         progress_acks,
         status_texts,
+        ground_texts,
         track,
         sent_at,
     } = ground;
@@ -672,6 +841,7 @@ fn summarise(
         mission_end: format!("{:?}", report.end),
         progress_acks,
         status_texts,
+        ground_texts,
         fruits_seen: report.seen,
         fruits_attempted: attempted,
         fruits_harvested: harvested,

@@ -26,6 +26,7 @@ use std::time::Duration;
 use super::world::World;
 use crate::autopilot::{self, AutopilotConfig, AutopilotHandle};
 use crate::bench::world::Readout;
+use crate::camera::{CameraFaults, Streaming};
 use crate::servos::{serve, ServoHandle, ServoPty};
 
 /// The camera's frame rate cap (Hz): a companion reads frames only when it looks.
@@ -54,6 +55,10 @@ pub struct Sim {
     pub pty: ServoPty,
     /// Where the camera listens.
     pub camera: SocketAddr,
+    /// The camera's faults, to switch on while it runs.
+    pub camera_faults: CameraFaults,
+    /// The emulated servos, for their faults.
+    pub servos: ServoHandle,
     stop: Arc<AtomicBool>,
     stepper: Option<std::thread::JoinHandle<()>>,
 }
@@ -86,7 +91,12 @@ impl Sim {
         rest_stowed(v, &map, &pty.path().display().to_string())?;
 
         let seq = v.config.harvest.sequence();
-        let readout = Readout::new(servos, map, seq.fingers_closed_deg, seq.jaw_closed_deg);
+        let readout = Readout::new(
+            servos.clone(),
+            map,
+            seq.fingers_closed_deg,
+            seq.jaw_closed_deg,
+        );
         let deposit_rad: Vec<f64> = v
             .config
             .harvest
@@ -113,16 +123,22 @@ impl Sim {
             .with_context(|| format!("the camera listening on {}", addr.camera))?;
         let camera_addr = listener.local_addr()?;
         let (view, k) = (world.camera_view(), camera.intrinsics);
+        let camera_faults = CameraFaults::default();
+        let how = Streaming {
+            rate_hz: CAMERA_RATE_HZ,
+            max_frames: None,
+            faults: camera_faults.clone(),
+        };
         std::thread::Builder::new()
             .name("sitl-camera".into())
-            .spawn(move || {
-                crate::camera::serve_view(listener, clock, view, k, CAMERA_RATE_HZ, None)
-            })?;
+            .spawn(move || crate::camera::serve_view(listener, clock, view, k, how))?;
         Ok(Self {
             mock,
             world,
             pty,
             camera: camera_addr,
+            camera_faults,
+            servos,
             stop,
             stepper: Some(stepper),
         })

@@ -1,6 +1,8 @@
 //! Heartbeats: ours at 1 Hz (MAV_TYPE_ONBOARD_CONTROLLER), and the autopilot's, which give
-//! its identity and flavour, say the link is up (and, by their absence, lost), and carry the
-//! flight mode whose change away from the offboard mode is a pilot takeover.
+//! its identity and flavour, say the link is up, and carry the flight mode whose change away
+//! from the offboard mode is a pilot takeover. The link is lost when nothing at all came from
+//! the autopilot for `link.heartbeat_timeout_s`: its heartbeats or, once they were heard, any
+//! of its frames (at 30 % loss three heartbeats in a row go missing within a minute).
 
 use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 
@@ -25,7 +27,8 @@ enum OffboardWatch {
 #[derive(Debug)]
 pub(super) struct HeartbeatState {
     next_ours: Timestamp,
-    last_fc: Option<Timestamp>,
+    /// When the autopilot was last heard (a heartbeat, or any frame once the link is up).
+    pub(super) last_fc: Option<Timestamp>,
     watch: OffboardWatch,
 }
 

@@ -348,6 +348,11 @@ impl Core {
             h.component_id == AUTOPILOT_COMPONENT && self.status.system_id.is_none_or(|s| s == sys);
         if from_fc {
             self.count_rate(msg.message_id());
+            // Once the link is up, any frame from the autopilot says it is alive: a lossy
+            // radio that drops three heartbeats in a row still carries 50 Hz telemetry.
+            if self.status.link_up {
+                self.heartbeat.last_fc = Some(now);
+            }
         }
         let signed = is_signed(frame);
         match msg {

@@ -282,6 +282,40 @@ fn link_loss_stops_setpoints_fails_commands_and_nothing_resumes() {
 }
 
 #[test]
+fn telemetry_keeps_the_link_up_when_heartbeats_are_lost_and_silence_loses_it() {
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.connect();
+    b.mode = Flavour::ArduPilot.offboard_mode();
+    b.take_control().unwrap();
+    // Five seconds of attitude at 50 Hz and not one heartbeat (a lossy radio).
+    let attitude = MavMessage::ATTITUDE(apm::ATTITUDE_DATA::default());
+    let end = b.now.offset_secs(5.0);
+    while b.now < end {
+        b.autopilot_sends(&attitude);
+        b.input(Input::Tick);
+        b.now = b.now.plus(Duration::from_millis(20));
+    }
+    assert!(b.core.status().link_up && b.core.safety().in_control);
+    // Silence: lost after the timeout, control gone.
+    b.run(3.1, false);
+    assert!(!b.core.status().link_up);
+    assert_eq!(
+        b.core.safety().last_stop.as_ref().map(|s| s.reason.clone()),
+        Some(StopReason::LinkLost)
+    );
+    // A stranger's frames (another system) do not keep it up.
+    b.run(1.5, true);
+    assert!(b.core.status().link_up);
+    let end = b.now.offset_secs(4.0);
+    while b.now < end {
+        b.frame(42, AUTOPILOT_COMPONENT, &attitude);
+        b.input(Input::Tick);
+        b.now = b.now.plus(Duration::from_millis(20));
+    }
+    assert!(!b.core.status().link_up);
+}
+
+#[test]
 fn operator_abort_stops_setpoints_and_cancels_the_running_start() {
     let (op_tx, mut op_rx) = mpsc::channel(1);
     let mut b = Bench::with(Flavour::ArduPilot, |_| {}, None, Some(op_tx));
@@ -341,7 +375,9 @@ fn a_mission_that_ends_while_the_link_is_lost_is_reported_when_it_is_back() {
     // Back: the text and the final answer again, once, under a line that says why.
     b.run(2.5, true);
     let texts = b.texts();
-    let back = texts.iter().position(|t| t.starts_with("AvoHarvest: link back"));
+    let back = texts
+        .iter()
+        .position(|t| t.starts_with("AvoHarvest: link back"));
     let said = texts.iter().position(|t| t == "mission failed: link lost");
     assert!(back.is_some() && said > back, "{texts:?}");
     assert_eq!(texts.iter().filter(|t| t.contains("link lost")).count(), 1);

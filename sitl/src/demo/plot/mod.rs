@@ -214,6 +214,7 @@ mod tests {
             mission_end: "Completed".into(),
             progress_acks: 3,
             status_texts: 4,
+            ground_texts: Vec::new(),
             fruits_seen: 3,
             fruits_attempted: 2,
             fruits_harvested: 1,
