@@ -815,13 +815,13 @@ fn run_service(
             PathBuf::from(d).join(format!("avoharvest-{secs}.tlog"))
         })
     });
+    // Missions are checked before anything starts (the log included): a bad file is an error
+    // now, not at the operator's first start in the field.
+    let missions = load_missions(&v.config.missions, config.as_deref().and_then(Path::parent))?;
     let tlog = tlog_path
         .as_deref()
         .map(avoharvest::tlog::TlogWriter::create)
         .transpose()?;
-    // Missions are checked before anything starts: a bad file is an error now, not at the
-    // operator's first start in the field.
-    let missions = load_missions(&v.config.missions, config.as_deref().and_then(Path::parent))?;
     let pipeline = avoharvest::perception::pipeline::Pipeline::new(detector, v.clone());
     let names: Vec<String> = missions
         .iter()

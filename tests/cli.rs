@@ -332,16 +332,28 @@ fn run_stops_cleanly_on_ctrl_c_during_the_configuration_check() {
     assert!(!dir.join("logs").exists(), "a log was started");
 }
 
-/// `run --model` with a file that is no model fails at once, naming the file, before the
-/// workspace build and before anything connects (no log started): a missing file and one
-/// that is not ONNX.
+/// `avoharvest ARGS` (run against a port nothing listens on) refuses within a few seconds,
+/// before anything connects, with `why` on stderr: a clean exit with an error, no panic.
+fn refuses_before_connecting(dir: &TempDir, args: &[&str], why: &str) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_avoharvest"));
+    cmd.args(args).current_dir(dir.path());
+    // Bounded: a file taken for good would have the companion run on (and be killed).
+    let out = Proc::spawn("avoharvest", &mut cmd).wait(Duration::from_secs(5));
+    let err = &out.stderr;
+    assert_ne!(out.code(), 0, "{err}");
+    assert!(err.contains(why) && !err.contains("panicked"), "{err}");
+    assert!(!err.contains("flight controller"), "{err}");
+}
+
+/// `run --model` checks the model (the same detector `perceive` uses) right after the
+/// workspace build and before anything connects (no log started): a missing file, one that
+/// is not ONNX, and a real one cut short (a full card, a pulled cable).
 #[test]
 fn run_refuses_a_bad_model_before_connecting() {
     let dir = TempDir::new("run-model");
     let garbage = dir.join("garbage.onnx");
     std::fs::write(&garbage, b"this is not an ONNX model\n").unwrap();
     let garbage = garbage.to_str().unwrap().to_string();
-    // A copy cut short (a full card, a pulled cable): the real model's first half.
     let real = std::fs::read(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/models/avocado-yolov8n-seg.onnx"
@@ -355,37 +367,27 @@ fn run_refuses_a_bad_model_before_connecting() {
         (garbage.as_str(), "not a usable YOLOv8-seg ONNX model"),
         (cut.as_str(), "not a usable YOLOv8-seg ONNX model"),
     ] {
-        let t = Instant::now();
-        let out = Command::new(env!("CARGO_BIN_EXE_avoharvest"))
-            .args(["run", "--fc", "tcpout:127.0.0.1:9", "--model", model])
-            .current_dir(dir.path())
-            .output()
-            .expect("binary runs");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_ne!(out.status.code(), Some(0), "{err}");
-        assert!(out.status.code().is_some(), "killed by a signal: {err}");
-        assert!(err.contains(&format!("{model}: {why}")), "{err}");
-        assert!(!err.contains("flight controller"), "{err}");
-        assert!(
-            t.elapsed() < Duration::from_secs(5),
-            "took {:?} to refuse {model}",
-            t.elapsed()
-        );
+        let args = ["run", "--fc", "tcpout:127.0.0.1:9", "--model", model];
+        refuses_before_connecting(&dir, &args, &format!("{model}: {why}"));
     }
     assert!(!dir.join("logs").exists(), "a log was started");
 }
 
+/// A configuration cut short, and one whose mission file is cut short: refused by name
+/// before anything connects. (A file cut between two lines may still be a valid, shorter
+/// one: YAML cannot tell.)
 #[test]
 fn run_refuses_a_corrupt_config_or_mission_before_connecting() {
     let dir = TempDir::new("run-files");
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.yaml"))
         .unwrap();
-    // A configuration cut short, and one whose mission file is cut short.
     let cut = dir.join("cut.yaml");
     std::fs::write(&cut, &text[..text.len() / 2]).unwrap();
     let mission =
         std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/mission/demo.yaml")).unwrap();
-    std::fs::write(dir.join("cut-mission.yaml"), &mission[..mission.len() / 2]).unwrap();
+    // Cut inside a value: a cut between lines can leave a shorter mission that is valid.
+    let at = mission.rfind("[8.0, 4.0]").unwrap() + "[8.0, 4".len();
+    std::fs::write(dir.join("cut-mission.yaml"), &mission[..at]).unwrap();
     let listing = dir.join("listing.yaml");
     std::fs::write(
         &listing,
@@ -393,23 +395,9 @@ fn run_refuses_a_corrupt_config_or_mission_before_connecting() {
     )
     .unwrap();
     for (config, why) in [(&cut, "cut.yaml"), (&listing, "cut-mission.yaml")] {
-        let t = Instant::now();
-        let out = Command::new(env!("CARGO_BIN_EXE_avoharvest"))
-            .args(["--config", config.to_str().unwrap()])
-            .args(["run", "--fc", "tcpout:127.0.0.1:9"])
-            .current_dir(dir.path())
-            .output()
-            .expect("binary runs");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_ne!(out.status.code(), Some(0), "{err}");
-        assert!(out.status.code().is_some(), "killed by a signal: {err}");
-        assert!(err.contains(why) && !err.contains("panicked"), "{err}");
-        assert!(!err.contains("flight controller"), "{err}");
-        assert!(
-            t.elapsed() < Duration::from_secs(5),
-            "took {:?}",
-            t.elapsed()
-        );
+        let config = config.to_str().unwrap();
+        let args = ["--config", config, "run", "--fc", "tcpout:127.0.0.1:9"];
+        refuses_before_connecting(&dir, &args, why);
     }
     assert!(!dir.join("logs").exists(), "a log was started");
 }

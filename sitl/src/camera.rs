@@ -71,7 +71,7 @@ pub struct CameraFaults {
 
 impl CameraFaults {
     /// The stream stops, as when the cable comes out: every client is closed after the frame
-    /// it is being sent, and clients that connect later are closed at once.
+    /// it is being sent, and the server stops listening at the next client that connects.
     pub fn stop(&self) {
         self.stopped.store(true, Ordering::Relaxed);
     }
@@ -128,7 +128,8 @@ pub struct Streaming {
 /// Serves every client that connects, each on its own thread, `how.rate_hz` frames per
 /// second (at most `how.max_frames` each when given), stamped by `clock` at render time,
 /// showing what `view` says. A client that does not read holds its thread in the write:
-/// nothing is rendered for it meanwhile. Returns only if accepting fails.
+/// nothing is rendered for it meanwhile. Returns when accepting fails, or at the first client
+/// after [`CameraFaults::stop`].
 pub fn serve_view(
     listener: TcpListener,
     clock: SharedClock,
@@ -139,8 +140,9 @@ pub fn serve_view(
     loop {
         let (client, from) = listener.accept()?;
         if how.faults.is_stopped() {
-            tracing::warn!("camera client {from}: the stream is stopped (fault); closed");
-            continue;
+            // The cable is out: nothing listens any more.
+            tracing::warn!("camera client {from}: the stream is stopped; the camera closes");
+            return Ok(());
         }
         tracing::info!("camera client {from}");
         // A small send buffer: a client that reads only when it looks (the companion) holds

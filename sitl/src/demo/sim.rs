@@ -144,12 +144,16 @@ impl Sim {
         })
     }
 
-    /// Stops the physics (after its last step) and the autopilot; the world stays readable.
+    /// Stops the physics (after its last step), the camera and the autopilot; the world
+    /// stays readable.
     pub fn stop(&mut self) -> Result<()> {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(s) = self.stepper.take() {
             let _ = s.join();
         }
+        // The camera's accept loop ends at the next client: be it.
+        self.camera_faults.stop();
+        let _ = std::net::TcpStream::connect_timeout(&self.camera, Duration::from_millis(200));
         self.mock.shutdown();
         match self.world.error() {
             Some(e) => anyhow::bail!("the world: {e}"),
