@@ -202,7 +202,7 @@ enum Command {
         /// Turn the attitude and drift compensation off, to measure what it gives.
         #[arg(long)]
         no_compensation: bool,
-        /// A fault that strikes two seconds into the first harvest (README, "Faults").
+        /// A fault that strikes in the first harvest, the arms out (README, "Faults").
         #[arg(long, value_enum)]
         fault: Option<avoharvest_sitl::demo::Fault>,
         /// Share of frames lost each way on the companion's link to the autopilot (0..0.9).

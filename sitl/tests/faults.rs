@@ -1,6 +1,6 @@
 //! The fault matrix (README, "Faults"): each row a whole mission against the simulated world,
-//! as deployed, with one fault striking two seconds into the first harvest (the arms out) or
-//! one condition on the whole flight. For each: the final answer the ground station gets and
+//! as deployed, with one fault striking in the first harvest (`Fault::strikes_after_s`: the
+//! arms out when the companion can know of it) or one condition on the whole flight. For each: the final answer the ground station gets and
 //! a STATUSTEXT that says what happened, the arms stowed (time from the fault measured) and
 //! standing still, no setpoint after the fault where the link's rules stop them, no safety
 //! violation, and the companion's tlog complete and readable.

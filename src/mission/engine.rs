@@ -9,8 +9,8 @@
 //! The camera stream and the servo bus are opened at the first start, not at launch: the
 //! service runs (and answers the ground station) without them, and a start without them is
 //! refused with the reason. Every start checks them first (each servo answers, both arms are
-//! stowed, the camera streams): a start after a servo or camera fault is
-//! refused, with the reason, until it is mended. While a mission runs, further starts are refused; an abort
+//! stowed, the camera streams): a start after a servo or camera fault is refused, with the
+//! reason, until it is mended. While a mission runs, further starts are refused; an abort
 //! (`MAV_CMD_USER_2`) is the link's, which stops everything at once.
 
 use mavlink::dialects::ardupilotmega::{MavResult, MavSeverity};

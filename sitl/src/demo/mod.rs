@@ -70,7 +70,7 @@ pub struct DemoConfig {
     pub mission: Mission,
     /// Where `summary.json` and the companion's `.tlog` go, if anywhere.
     pub report_dir: Option<PathBuf>,
-    /// A fault injected two seconds into the first harvest (arms out), if any.
+    /// A fault injected into the first harvest ([`Fault::strikes_after_s`]), if any.
     pub fault: Option<Fault>,
     /// Conditions for the whole flight.
     pub conditions: Conditions,
@@ -119,6 +119,16 @@ impl Fault {
                 LONGEST_PHASE_S + seq.settle_s
             }
             Fault::CameraStop | Fault::NoDepth => 0.0,
+        }
+    }
+
+    /// Seconds into the first harvest at which it strikes: [`FAULT_DELAY_S`], the arms out;
+    /// a link cut at the harvest's start, so that the companion, which learns of it after the
+    /// 3 s timeout, finds the arms out as for the others.
+    pub fn strikes_after_s(self) -> f64 {
+        match self {
+            Fault::LinkCut => 0.0,
+            _ => FAULT_DELAY_S,
         }
     }
 
@@ -176,13 +186,15 @@ pub struct FaultReport {
     pub at_s: f64,
     /// The companion's answer to the abort command, when the fault was one.
     pub abort_ack: Option<String>,
-    /// From the fault to both arms stowed (as the servos really are), if they got there (s).
+    /// From the fault to both arms stowed (as the servos really are) at or after the moment
+    /// the companion could know of it ([`Fault::known_after_s`]), if they got there (s).
     pub time_to_stowed_s: Option<f64>,
     /// Setpoints the autopilot received from 0.5 s after the companion could know of the
     /// fault ([`Fault::known_after_s`]) to the end.
     pub setpoints_after: u64,
     /// The answer to a start the ground station sent once the mission had ended: the
-    /// COMMAND_ACK result and the companion's last STATUSTEXT before it (a refusal's reason).
+    /// COMMAND_ACK result (`MAV_RESULT_IN_PROGRESS` when a mission started; it is aborted at
+    /// once) and the companion's STATUSTEXTs meanwhile, joined by ` | ` (a refusal's reason).
     pub restart: Option<(String, String)>,
 }
 
@@ -515,7 +527,9 @@ pub async fn run(
             if setpoints_at_fault.is_none() && el >= f.at_s + known + IN_FLIGHT_S {
                 setpoints_at_fault = Some(sim.mock.state().setpoints);
             }
-            if f.time_to_stowed_s.is_none() && world.stowed() {
+            // Stowed once the companion could know of it (the arms may still be stowed when
+            // a link cut strikes at the harvest's start).
+            if f.time_to_stowed_s.is_none() && el >= f.at_s + known && world.stowed() {
                 f.time_to_stowed_s = Some(el - f.at_s);
             }
         }
@@ -570,7 +584,7 @@ pub async fn run(
                     status_texts += 1;
                     ground_texts.push(line.clone());
                     if fault_due.is_none() && line.contains("harvesting fruit") {
-                        fault_due = Some(el + FAULT_DELAY_S);
+                        fault_due = cfg.fault.map(|f| el + f.strikes_after_s());
                     }
                     say(&format!("[{:5.1} s] {pct:3}% | {line}", el));
                 }
