@@ -2,8 +2,14 @@
 //! by default), each a whole deployment (world, companion, sockets, pseudo-terminal) started
 //! and torn down, with the process's resident memory and thread count after each. What one
 //! mission leaks (a thread left accepting, a task left running, buffers kept) shows as
-//! growth over the run. Ignored: `cargo test --release -p avoharvest-sitl --test soak --
-//! --ignored --nocapture`.
+//! growth over the run. Ignored: `MALLOC_ARENA_MAX=1 cargo test --release -p avoharvest-sitl
+//! --test soak -- --ignored --nocapture`.
+//!
+//! `MALLOC_ARENA_MAX=1` keeps glibc to one malloc arena. Without it every mission's fresh
+//! threads take arenas of their own, and memory those arenas freed stays resident: 15 MiB
+//! more per mission over six missions (106 to 180 MiB). With it, resident memory is flat
+//! (68.2 to 68.6 MiB over three), so that growth is the allocator's, not a leak. glibc
+//! caps arenas at eight per core.
 
 #[path = "support/flight.rs"]
 mod flight;
@@ -27,7 +33,7 @@ fn footprint() -> (f64, u64) {
 }
 
 #[test]
-#[ignore = "an hour of real-time missions; run by hand"]
+#[ignore = "an hour of real-time missions; run by hand with MALLOC_ARENA_MAX=1"]
 fn back_to_back_missions_keep_memory_and_threads_flat() {
     let secs: f64 = std::env::var("AVOHARVEST_SOAK_S")
         .ok()
