@@ -87,8 +87,13 @@ impl CameraFaults {
     }
 }
 
-fn stream(client: TcpStream, clock: &SharedClock, view: &View, k: &Intrinsics, how: &Streaming) {
-    let mut client = client;
+fn stream(
+    mut client: TcpStream,
+    clock: &SharedClock,
+    view: &View,
+    k: &Intrinsics,
+    how: &Streaming,
+) {
     let period = Duration::from_secs_f64(1.0 / how.rate_hz);
     let mut seq = 0u32;
     loop {

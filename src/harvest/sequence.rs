@@ -269,8 +269,8 @@ pub struct Sequence {
     done: Vec<(ArmId, Trajectory)>,
     /// Set once an abort or a failure turned the sequence into stowing.
     ending: Option<Ending>,
-    /// Stowing itself failed.
-    stow_failed: bool,
+    /// Stowing itself failed, and why.
+    stow_failed: Option<String>,
     /// Why the latest read-back went unanswered, until one is answered.
     unread: Option<String>,
     outcome: Option<Outcome>,
@@ -421,7 +421,7 @@ impl Sequence {
             start,
             done: Vec::new(),
             ending: None,
-            stow_failed: false,
+            stow_failed: None,
             unread: None,
             outcome: None,
             log: vec![(now, "start".into())],
@@ -436,6 +436,11 @@ impl Sequence {
     /// Every step started so far, with its time.
     pub fn log(&self) -> &[(Timestamp, String)] {
         &self.log
+    }
+
+    /// Why stowing failed, when it did (the outcome then says `stowed: false`).
+    pub fn stow_failure(&self) -> Option<&str> {
+        self.stow_failed.as_deref()
     }
 
     /// Advances time: sends due segments, polls read-backs, ends waits.
@@ -563,8 +568,8 @@ impl Sequence {
     fn fail(&mut self, why: String, now: Timestamp, out: &mut Vec<Action>) {
         if self.ending.is_some() {
             // Stowing failed too: stop where we are; a person must look.
-            self.stow_failed = true;
             self.log.push((now, format!("stowing failed: {why}")));
+            self.stow_failed = Some(why);
             out.push(Action::StopAll);
             self.finish();
             return;
@@ -621,11 +626,11 @@ impl Sequence {
             None => Outcome::Completed,
             Some(Ending::Failed(why)) => Outcome::Failed {
                 why,
-                stowed: !self.stow_failed,
+                stowed: self.stow_failed.is_none(),
             },
             Some(Ending::Aborted(reason)) => Outcome::Aborted {
                 reason,
-                stowed: !self.stow_failed,
+                stowed: self.stow_failed.is_none(),
             },
         });
     }

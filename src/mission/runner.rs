@@ -897,13 +897,8 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         let outcome = runner::run(&mut seq, self.crew.arms, clock.as_ref(), &mut aloft);
         let stopped = aloft.stopped().cloned();
         // When the arms could not stow, why (a stalled or silent servo) is what the operator
-        // must read: it is in the sequence's log.
-        let stow = |stowed: bool| match seq
-            .log()
-            .iter()
-            .rev()
-            .find_map(|(_, l)| l.strip_prefix("stowing failed: "))
-        {
+        // must read.
+        let stow = |stowed: bool| match seq.stow_failure() {
             Some(why) if !stowed => format!("stowed: false, stowing failed: {why}"),
             _ => format!("stowed: {stowed}"),
         };

@@ -141,10 +141,11 @@ impl Fault {
         )
     }
 
-    /// The fault ends the harvest under way: the arms stow because of it (a camera fault
-    /// shows only at the next look, with the arms already home).
-    pub fn stows(self) -> bool {
-        !matches!(self, Fault::CameraStop | Fault::NoDepth)
+    /// After it the arms must stow and then stand still to the end: every fault but a
+    /// glitch (it ends the harvest, not the mission: the arms go out again) and the camera's
+    /// (they show at the next look, with the arms home from the harvest under way).
+    pub fn arms_stay_stowed(self) -> bool {
+        !matches!(self, Fault::GpsGlitch | Fault::CameraStop | Fault::NoDepth)
     }
 }
 
@@ -461,10 +462,8 @@ pub async fn run(
             if el >= due {
                 say(&format!("[{el:5.1} s] world: fault {kind:?}"));
                 // The companion can know of a fault only when it shows (the telemetry, a
-                // timeout, a failed read-back): the judge's grace starts when it could. A
-                // glitch ends the harvest, not the mission, and a camera fault shows after
-                // the harvest: the arms may move again after those.
-                if kind.stows() && kind != Fault::GpsGlitch {
+                // timeout, a failed read-back): the judge's grace starts when it could.
+                if kind.arms_stay_stowed() {
                     world.abort_at(clock.now().offset_secs(kind.known_after_s(&v)));
                 }
                 let servo = |f: ServoFaults| sim.servos.set_faults(FAULTY_SERVO, f);

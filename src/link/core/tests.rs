@@ -104,13 +104,20 @@ impl Bench {
 
     /// Lets `secs` pass in 20 ms ticks, the autopilot beating at 1 Hz when `alive`.
     fn run(&mut self, secs: f64, alive: bool) {
-        let end = self.now.offset_secs(secs);
         let mut next_hb = self.now;
-        while self.now < end {
-            if alive && self.now >= next_hb {
-                self.heartbeat();
-                next_hb = self.now.offset_secs(1.0);
+        self.tick_for(secs, |b| {
+            if alive && b.now >= next_hb {
+                b.heartbeat();
+                next_hb = b.now.offset_secs(1.0);
             }
+        });
+    }
+
+    /// Lets `secs` pass in 20 ms ticks, `each` before every tick.
+    fn tick_for(&mut self, secs: f64, mut each: impl FnMut(&mut Self)) {
+        let end = self.now.offset_secs(secs);
+        while self.now < end {
+            each(self);
             self.input(Input::Tick);
             self.now = self.now.plus(Duration::from_millis(20));
         }
@@ -289,12 +296,7 @@ fn telemetry_keeps_the_link_up_when_heartbeats_are_lost_and_silence_loses_it() {
     b.take_control().unwrap();
     // Five seconds of attitude at 50 Hz and not one heartbeat (a lossy radio).
     let attitude = MavMessage::ATTITUDE(apm::ATTITUDE_DATA::default());
-    let end = b.now.offset_secs(5.0);
-    while b.now < end {
-        b.autopilot_sends(&attitude);
-        b.input(Input::Tick);
-        b.now = b.now.plus(Duration::from_millis(20));
-    }
+    b.tick_for(5.0, |b| b.autopilot_sends(&attitude));
     assert!(b.core.status().link_up && b.core.safety().in_control);
     // Silence: lost after the timeout, control gone.
     b.run(3.1, false);
@@ -306,12 +308,7 @@ fn telemetry_keeps_the_link_up_when_heartbeats_are_lost_and_silence_loses_it() {
     // A stranger's frames (another system) do not keep it up.
     b.run(1.5, true);
     assert!(b.core.status().link_up);
-    let end = b.now.offset_secs(4.0);
-    while b.now < end {
-        b.frame(42, AUTOPILOT_COMPONENT, &attitude);
-        b.input(Input::Tick);
-        b.now = b.now.plus(Duration::from_millis(20));
-    }
+    b.tick_for(4.0, |b| b.frame(42, AUTOPILOT_COMPONENT, &attitude));
     assert!(!b.core.status().link_up);
 }
 
