@@ -165,7 +165,6 @@ harvest:
     # Correct each arm's move in from the latest vehicle pose just before it moves in
     # (attitude and drift compensation); false only to measure what it gives.
     compensate: true
-    max_shift_mm: 16            # mm; the gripper's correction may find the fruit this far from where the fixer holds it (the jaw's margin)
 
 # Mission files (format: mission/README.md), in the order MAV_CMD_USER_1 param1 = 1..N picks
 # them; param1 = 0 harvests where the vehicle is. builtin:demo is the compiled-in copy of

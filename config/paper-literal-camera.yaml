@@ -166,4 +166,3 @@ harvest:
     # Correct each arm's move in from the latest vehicle pose just before it moves in
     # (attitude and drift compensation); false only to measure what it gives.
     compensate: true
-    max_shift_mm: 16            # mm; the gripper's correction may find the fruit this far from where the fixer holds it (the jaw's margin)

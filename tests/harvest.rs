@@ -17,8 +17,6 @@ struct Model {
     /// moved 8 mm sideways.
     same: [Correction; 2],
     near: [Correction; 2],
-    /// The gripper's correction for the fruit moved 25 mm.
-    far: Correction,
     /// The 8 mm move (arm frame, mm).
     near_mm: Vector3<f64>,
 }
@@ -54,7 +52,6 @@ fn model() -> &'static Model {
         Model {
             same: ArmId::ALL.map(|a| correct(a, Vector3::zeros())),
             near: ArmId::ALL.map(|a| correct(a, near_mm)),
-            far: correct(ArmId::Gripper, Vector3::new(0.0, 25.0, 0.0)),
             near_mm,
             plan,
             home,
@@ -569,24 +566,6 @@ fn corrections_re_stage_both_arms_on_a_fruit_that_moved_and_come_back_out() {
 }
 
 #[test]
-fn a_fruit_that_moved_away_from_the_held_peduncle_fails_the_harvest_and_stows() {
-    let m = model();
-    let mut arms = Arms::new(m.home);
-    // The fixer holds the peduncle where the fruit was; the gripper's correction then finds
-    // the fruit 25 mm away.
-    arms.corrections = [m.same[1].clone(), m.far.clone()].into();
-    let r = run(SequenceConfig::default(), arms, None);
-    match &r.outcome {
-        Outcome::Failed { why, stowed } => {
-            assert!(why.contains("moved 25 mm"), "{why}");
-            assert!(stowed);
-        }
-        o => panic!("{o:?}"),
-    }
-    assert_home(&r);
-}
-
-#[test]
 fn a_late_look_delays_the_rest_of_a_move_so_no_segment_cuts_a_corner() {
     let m = model();
     // The gripper's first move (out of the stowed pose) has several segments; the runner
@@ -708,4 +687,53 @@ fn read_backs_lost_for_a_while_are_asked_again_and_the_harvest_completes() {
     let r = run(SequenceConfig::default(), arms, None);
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
     assert!(r.arms.reads > 25);
+}
+
+#[test]
+fn once_the_jaw_holds_the_gripper_aims_below_the_jaw_however_the_vehicle_drifted() {
+    use avoharvest::estimate::state::VehiclePose;
+    use avoharvest::harvest::aloft::in_arm_frame;
+    use nalgebra::Point3;
+    let v = avoharvest::load_validated(None, None).unwrap();
+    let mounting = avoharvest::model::frames::Mounting::new(&v.config.mounting);
+    let m = model();
+    let fixer = m.plan.fixer.staging;
+    let planned = VehiclePose {
+        attitude: UnitQuaternion::from_euler_angles(0.02, -0.03, 0.4),
+        ned_m: Vector3::new(3.0, -1.0, -3.0),
+    };
+    // Perception put the fruit where the plan has it, the grasp point 100 mm above.
+    let fruit_ned = mounting.to_ned(&planned, &(Point3::from(m.plan.gripper.staging_mm) / 1e3));
+    let peduncle_ned = fruit_ned - Vector3::new(0.0, 0.0, 0.1);
+    let drifted = VehiclePose {
+        ned_m: planned.ned_m + Vector3::new(0.03, -0.02, 0.01),
+        ..planned
+    };
+    let at = |pose: &VehiclePose, arm| {
+        in_arm_frame(
+            &v.robot,
+            &mounting,
+            pose,
+            arm,
+            &fixer,
+            &fruit_ned,
+            &peduncle_ned,
+        )
+    };
+    // The fixer moves in on the fruit fixed in the world: the drift shows in the arm frame.
+    let (f0, _) = at(&planned, ArmId::Fixer);
+    let (f1, p1) = at(&drifted, ArmId::Fixer);
+    assert!((f1 - mounting.to_arm(&drifted, &fruit_ned) * 1e3).norm() < 1e-9);
+    assert!((p1 - mounting.to_arm(&drifted, &peduncle_ned) * 1e3).norm() < 1e-9);
+    assert!(((f1 - f0).norm() - 37.4).abs() < 0.1, "{:?}", f1 - f0);
+    // The gripper moves in on the fruit hanging from the jaw: the grasp point is the jaw's,
+    // the centre 100 mm below it, whatever the drift.
+    let jaw = Point3::from(v.robot.arm(ArmId::Fixer).fk(&fixer).translation.vector);
+    for pose in [planned, drifted] {
+        let (fruit, peduncle) = at(&pose, ArmId::Gripper);
+        assert!((peduncle - jaw).norm() < 1e-9, "{peduncle:?} {jaw:?}");
+        let down = mounting.to_arm(&pose, &fruit_ned) - mounting.to_arm(&pose, &peduncle_ned);
+        assert!((fruit - peduncle - down * 1e3).norm() < 1e-9);
+        assert!(((fruit - peduncle).norm() - 100.0).abs() < 1e-9);
+    }
 }

@@ -72,6 +72,15 @@ fn row(fault: Option<Fault>, conditions: Conditions, e: &Expect) -> Flight {
         let (result, why) = r.restart.clone().expect("the next start was answered");
         assert_eq!(result, e.restart.0, "the next start: {why}");
         assert!(why.contains(e.restart.1), "the next start: {why}");
+        // A start that is allowed is aborted at once: the abort must end it, however soon
+        // after "started" it came.
+        if result == "MAV_RESULT_IN_PROGRESS" {
+            let ended = r.restart_ended_s;
+            assert!(
+                ended.is_some_and(|s| s < 10.0),
+                "the mission started after the fault did not end on its abort: {ended:?}"
+            );
+        }
     }
     f
 }

@@ -120,6 +120,8 @@ struct Script {
     t_s: f64,
     now: ArmsState,
     velocity: Vector3<f64>,
+    /// How far the vehicle has drifted from [`pose`] (NED, m).
+    drift: Vector3<f64>,
 }
 
 impl Script {
@@ -133,6 +135,7 @@ impl Script {
             t_s: 0.0,
             now,
             velocity: Vector3::zeros(),
+            drift: Vector3::zeros(),
         }
     }
 
@@ -164,7 +167,10 @@ impl Script {
             };
             physics.step(&StepInput {
                 t: self.t(),
-                pose: pose(),
+                pose: VehiclePose {
+                    ned_m: pose().ned_m + self.drift,
+                    ..pose()
+                },
                 velocity_ned_mps: self.velocity,
                 arms: self.now,
             });
@@ -493,6 +499,82 @@ fn with_the_fixer_holding_every_fruit_detaches() {
         );
         assert_eq!(outcome(&p), Outcome::Harvested, "seed {seed}");
     }
+}
+
+/// Stages the fixer on the peduncle (closing the jaw when `clamp`), lets the vehicle drift by
+/// `drift`, then stages the gripper where the fruit was in the arm frame before the drift and
+/// closes the fingers: the script, for the jaw tests.
+fn drift_between_the_arms(b: &Bench, p: &mut HarvestPhysics, clamp: bool, drift: Vector3<f64>) {
+    let mut s = Script::new(&b.robot);
+    s.path(
+        p,
+        &b.robot,
+        ArmId::Fixer,
+        b.fixer_at(&b.peduncle_target()),
+        0.3,
+    );
+    let mut k = s.now;
+    k.jaw = if clamp { 1.0 } else { 0.0 };
+    s.go(p, k, 0.3);
+    s.drift = drift;
+    s.go(p, k, 0.5);
+    s.path(p, &b.robot, ArmId::Gripper, b.gripper_staging(), 0.3);
+    k = s.now;
+    k.fingers = 1.0;
+    s.go(p, k, 0.3);
+}
+
+#[test]
+fn a_held_peduncle_brings_the_fruit_along_as_the_vehicle_drifts() {
+    let b = Bench::new(0);
+    let drift = Vector3::new(0.03, -0.02, 0.01);
+    let mut p = b.physics(1);
+    drift_between_the_arms(&b, &mut p, true, drift);
+    let jaw = p.jaw_closings()[0];
+    assert!(jaw.held && !jaw.slipped, "{jaw:?}");
+    // The fruit hangs from the jaw: where it was in the arm frame, so the hand staged there
+    // before the drift closes on its centre.
+    let [closing] = p.hand_closings() else {
+        panic!("{:?}", p.hand_closings())
+    };
+    assert!(closing.captured && closing.error_mm < 2.0, "{closing:?}");
+    let [(0, c)] = p.fruit_centers_ned()[..] else {
+        panic!()
+    };
+    let moved = c - b.fruit.center_ned;
+    assert!((moved - drift).norm() < 2e-3, "{moved:?}");
+
+    // The same drift with the jaw open: the fruit stayed on the tree, the hand missed it by
+    // the drift.
+    let mut free = b.physics(1);
+    drift_between_the_arms(&b, &mut free, false, drift);
+    let [closing] = free.hand_closings() else {
+        panic!("{:?}", free.hand_closings())
+    };
+    assert!(
+        (closing.error_mm - drift.norm() * 1000.0).abs() < 2.0,
+        "{closing:?}"
+    );
+}
+
+#[test]
+fn a_peduncle_carried_too_far_slips_out_of_the_jaw_and_the_fruit_springs_back() {
+    let b = Bench::new(0);
+    let (_, along) = b
+        .fruit
+        .peduncle_nearest(&b.mounting.to_ned(&pose(), &(b.peduncle_target() / 1000.0)));
+    let slip = b.fruit.clamp_slip_m(along);
+    // Beyond any hover guard's tolerance (5 cm by default), within a few hand-spans.
+    assert!((0.05..0.15).contains(&slip), "{slip}");
+    let mut p = b.physics(1);
+    drift_between_the_arms(&b, &mut p, true, Vector3::new(0.0, slip * 1.1, 0.0));
+    assert!(p.jaw_closings()[0].slipped, "{:?}", p.jaw_closings());
+    assert!(!p.hand_closings()[0].captured, "{:?}", p.hand_closings());
+    assert_eq!(
+        p.fruit_centers_ned(),
+        vec![(0, b.fruit.center_ned)],
+        "back at rest"
+    );
 }
 
 #[test]

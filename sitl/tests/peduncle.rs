@@ -38,6 +38,7 @@ fn grasp_points_on_rendered_stems_beat_the_straight_up_rule() {
     // Per fruit: (stage error if found, rule error), and the same as distances to the axis.
     let mut errs: Vec<(Option<f64>, f64)> = Vec::new();
     let mut axis: Vec<(Option<f64>, f64)> = Vec::new();
+    let mut shape_axis: Vec<f64> = Vec::new();
     for seed in 300..330u64 {
         let scene = Scene::generate(seed, 6);
         // Level and pitched down like the companion's camera, alternately, with some sway.
@@ -72,6 +73,8 @@ fn grasp_points_on_rendered_stems_beat_the_straight_up_rule() {
             let c = world_to_cam * f.center;
             let want = a + (b - a) * ((s.grasp_height_m - (a - c).dot(&up)) / (b - a).dot(&up));
             let rule = p.center_m + up * s.grasp_height_m;
+            let shape = peduncle::shape_grasp(&p, &up, &s);
+            shape_axis.push(segment_distance(&shape, &a, &b) * 1e3);
             let stem = peduncle::estimate(&frame.depth_mm, 0.001, &cam, &p, Some(&mask), &up, &s)
                 .ok()
                 .map(|q| q.grasp_m);
@@ -86,6 +89,35 @@ fn grasp_points_on_rendered_stems_beat_the_straight_up_rule() {
         }
     }
     let n = errs.len();
+    // The shape rule (the pipeline's fallback where no stem is seen) against the paper's,
+    // within the jaw's 16 mm of the axis: on every fruit, and on those without a stem found.
+    let unfound: Vec<(f64, f64)> = axis
+        .iter()
+        .zip(&shape_axis)
+        .filter(|(a, _)| a.0.is_none())
+        .map(|(a, s)| (a.1, *s))
+        .collect();
+    let (unfound_rule, unfound_shape): (Vec<f64>, Vec<f64>) = unfound.into_iter().unzip();
+    let all_rule: Vec<f64> = axis.iter().map(|e| e.1).collect();
+    let (sha, rua) = (within(&shape_axis, 16.0), within(&all_rule, 16.0));
+    let (shu, ruu) = (within(&unfound_shape, 16.0), within(&unfound_rule, 16.0));
+    let (shm, rum) = (
+        median(&mut shape_axis.clone()),
+        median(&mut all_rule.clone()),
+    );
+    eprintln!(
+        "shape rule, within 16 mm of the axis: all {sha:.2} vs rule {rua:.2} (medians {shm:.1} vs \
+         {rum:.1} mm); no stem found ({}): {shu:.2} vs {ruu:.2}",
+        unfound_shape.len()
+    );
+    // Measured: 0.58 vs 0.42 on all 130 (medians 14.7 vs 17.2 mm), 0.48 vs 0.34 on the 29
+    // without a stem found. The true axis with the true centre would reach 0.78: the rest is
+    // the peduncle's own lean, which no shape shows.
+    assert!(
+        sha >= rua + 0.1 && shm < rum,
+        "shape {sha:.2} / {shm:.1} mm, rule {rua:.2} / {rum:.1} mm"
+    );
+    assert!(shu >= ruu, "no stem found: shape {shu:.2}, rule {ruu:.2}");
     let found: Vec<(f64, f64)> = errs
         .iter()
         .filter_map(|(e, r)| e.map(|e| (e, *r)))

@@ -4,8 +4,9 @@
 //! time.
 //!
 //! The fruit and its peduncle are fixed in local NED where perception put them (at the pose
-//! estimated for the frame's capture); a correction re-expresses them in the arm frame at the
-//! latest pose, so the arms follow the vehicle's attitude and drift.
+//! estimated for the frame's capture) until the fixer's jaw closes on the peduncle; from then
+//! the fruit hangs from the jaw ([`in_arm_frame`]). A correction re-expresses them in the arm
+//! frame at the latest pose, so the arms follow the vehicle's attitude and drift.
 
 use nalgebra::Point3;
 use std::time::Duration;
@@ -15,11 +16,44 @@ use crate::harvest::guard::HoverGuard;
 use crate::harvest::runner::Surroundings;
 use crate::link::LinkHandle;
 use crate::model::frames::Mounting;
-use crate::model::robot::{ArmId, Joints};
+use crate::model::robot::{ArmId, Joints, Robot};
 use crate::plan::{BimanualPlan, Correction, Planner};
 
 /// How often the runner looks at the sequence (s).
 pub const LOOK_S: f64 = 0.01;
+
+/// The chosen fruit's centre and its peduncle grasp point in the arm frame (mm) at `pose`, for
+/// `arm`'s correction, with the fixer standing at `fixer`; `fruit_ned` and `peduncle_ned` are
+/// where perception put them (local NED, m).
+///
+/// The fixer moves in first, while the fruit hangs still in the world: it is where perception
+/// put it. The gripper moves in only after the jaw closed on the peduncle (a
+/// [`crate::harvest::sequence::Sequence`] refuses plans that stage it first), and a held
+/// peduncle moves with the jaw, which the fixer holds still in the arm frame, however the
+/// vehicle drifts: the grasp point is where the jaw stands and the centre hangs below it by
+/// perception's offset between the two, a world vector (the fruit hangs under gravity).
+pub fn in_arm_frame(
+    robot: &Robot,
+    mounting: &Mounting,
+    pose: &VehiclePose,
+    arm: ArmId,
+    fixer: &Joints,
+    fruit_ned: &Point3<f64>,
+    peduncle_ned: &Point3<f64>,
+) -> (Point3<f64>, Point3<f64>) {
+    let (fruit, peduncle) = match arm {
+        ArmId::Fixer => (*fruit_ned, *peduncle_ned),
+        ArmId::Gripper => {
+            let jaw_mm = robot.arm(ArmId::Fixer).fk(fixer).translation.vector;
+            let jaw_ned = mounting.to_ned(pose, &Point3::from(jaw_mm / 1000.0));
+            (jaw_ned + (fruit_ned - peduncle_ned), jaw_ned)
+        }
+    };
+    (
+        mounting.to_arm(pose, &fruit) * 1000.0,
+        mounting.to_arm(pose, &peduncle) * 1000.0,
+    )
+}
 
 /// A harvest in flight.
 pub struct Aloft<'a> {
@@ -113,8 +147,15 @@ impl Surroundings for Aloft<'_> {
         standing: [Joints; 2],
     ) -> Result<Correction, String> {
         let pose = self.latest_pose()?;
-        let fruit_mm = self.mounting.to_arm(&pose, &self.fruit_ned) * 1000.0;
-        let peduncle_mm = self.mounting.to_arm(&pose, &self.peduncle_ned) * 1000.0;
+        let (fruit_mm, peduncle_mm) = in_arm_frame(
+            self.planner.robot(),
+            self.mounting,
+            &pose,
+            arm,
+            &standing[ArmId::Fixer as usize],
+            &self.fruit_ned,
+            &self.peduncle_ned,
+        );
         self.planner
             .correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
             .map_err(|e| e.to_string())

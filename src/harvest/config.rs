@@ -115,9 +115,6 @@ pub struct SequenceSettings {
     /// Correct each arm's move in from the latest vehicle pose just before it moves in
     /// (attitude and drift compensation); off only to measure what it gives.
     pub compensate: bool,
-    /// A gripper correction whose peduncle grasp point moved farther than this from the held
-    /// one is refused (mm).
-    pub max_shift_mm: f64,
 }
 
 impl From<&HarvestConfig> for PlannerConfig {
@@ -167,7 +164,6 @@ impl From<&HarvestConfig> for SequenceConfig {
             tool_tolerance_deg: s.tool_tolerance_deg,
             settle_s: s.settle_s,
             compensate: s.compensate,
-            max_shift_mm: s.max_shift_mm,
         }
     }
 }
@@ -390,11 +386,6 @@ impl SequenceSettings {
             "3 is usual",
         );
         v.positive(&k("settle_s"), self.settle_s, "0.6 is usual");
-        v.positive(
-            &k("max_shift_mm"),
-            self.max_shift_mm,
-            "16 (the jaw's margin on the peduncle) is usual",
-        );
     }
 }
 

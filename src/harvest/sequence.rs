@@ -68,10 +68,6 @@ pub struct SequenceConfig {
     /// Correct each arm's move in from the latest vehicle pose just before it moves in
     /// (attitude and drift compensation; off only to measure what it gives).
     pub compensate: bool,
-    /// A gripper correction whose peduncle grasp point moved farther than this from the held
-    /// one is refused (mm): the fruit is no longer where the jaw holds it. The jaw's own margin on
-    /// the peduncle is 16 mm (the simulator's model of a 40 mm jaw on an 8 mm stem).
-    pub max_shift_mm: f64,
 }
 
 impl Default for SequenceConfig {
@@ -88,7 +84,6 @@ impl Default for SequenceConfig {
             tool_tolerance_deg: 3.0,
             settle_s: 0.6,
             compensate: true,
-            max_shift_mm: 16.0,
         }
     }
 }
@@ -530,7 +525,8 @@ impl Sequence {
                 }
             }
             (Feedback::Corrected(c), State::Correcting(arm, _)) => {
-                self.take_correction(arm, *c, now, &mut out);
+                self.corrected[arm as usize] = Some(*c);
+                self.state = State::Next;
             }
             // A late answer to something no longer asked: nothing to do.
             _ => {}
@@ -633,33 +629,6 @@ impl Sequence {
                 stowed: self.stow_failed.is_none(),
             },
         });
-    }
-
-    /// Takes `arm`'s corrected moves.
-    fn take_correction(
-        &mut self,
-        arm: ArmId,
-        c: Correction,
-        now: Timestamp,
-        out: &mut Vec<Action>,
-    ) {
-        // Once the fixer holds, the gripper's correction must grasp the fruit whose peduncle
-        // the jaw holds (measured in space: where the peduncle point moved).
-        let shift_mm = (c.peduncle_mm - self.plan.peduncle_mm).norm();
-        if arm == ArmId::Gripper && shift_mm > self.cfg.max_shift_mm {
-            let why = format!(
-                "gripper correction: the fruit moved {shift_mm:.0} mm from where the fixer holds \
-                 its peduncle (at most {:.0} mm)",
-                self.cfg.max_shift_mm
-            );
-            self.fail(why, now, out);
-            return;
-        }
-        if arm == ArmId::Fixer {
-            self.plan.peduncle_mm = c.peduncle_mm;
-        }
-        self.corrected[arm as usize] = Some(c);
-        self.state = State::Next;
     }
 
     /// Where the arms stand: the end of each arm's last move run, else where they stood when

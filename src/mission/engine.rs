@@ -110,6 +110,9 @@ pub async fn start(
 impl Engine {
     async fn serve(mut self, mut requests: mpsc::Receiver<OperatorRequest>) {
         while let Some(req) = requests.recv().await {
+            // Read before anything is answered: a stop from now on (an abort sent the moment
+            // "started" is heard, while the mission thread still sets up) ends this mission.
+            let stops_at_start = self.link.safety().stops;
             let mission = match self.prepare(&req).await {
                 Ok(m) => m,
                 Err((result, why)) => {
@@ -142,12 +145,11 @@ impl Engine {
                 0 => self.link.param("AVO_MAX_FRUITS").max(0.0) as u32,
                 n => n,
             };
-            let stops_at_start = self.link.safety().stops;
             let job = launch(
                 (self.v.clone(), self.pipeline.clone(), self.link.clone()),
                 self.events.clone(),
                 mission,
-                max_fruits,
+                (max_fruits, stops_at_start),
                 hw,
             );
             tokio::pin!(job);
@@ -231,13 +233,14 @@ impl Engine {
     }
 }
 
-/// Runs `mission` on a thread of its own; the hardware comes back with the report (`None`
-/// when the thread died: then it is lost and opened afresh at the next start).
+/// Runs `mission` on a thread of its own, with the operator's fruit limit and the link's stop
+/// count read when the start came ([`runner::fly`]); the hardware comes back with the report
+/// (`None` when the thread died: then it is lost and opened afresh at the next start).
 async fn launch(
     (v, pipeline, link): (Arc<Validated>, Arc<Pipeline>, LinkHandle),
     events: mpsc::UnboundedSender<EngineEvent>,
     mission: Mission,
-    max_fruits: u32,
+    (max_fruits, stops_seen): (u32, u64),
     mut hw: Hardware,
 ) -> (Option<MissionReport>, Option<Hardware>) {
     let rt = tokio::runtime::Handle::current();
@@ -272,7 +275,7 @@ async fn launch(
         let mut note = |n: &Note| {
             let _ = events.send(EngineEvent::Note(n.clone()));
         };
-        let report = runner::fly(crew, &mission, max_fruits, &mut note);
+        let report = runner::fly(crew, &mission, max_fruits, stops_seen, &mut note);
         (report, hw)
     });
     match job.await {

@@ -70,6 +70,23 @@ fn connect_small(addr: &SocketAddr, timeout: Duration) -> std::io::Result<TcpStr
     Ok(socket.into())
 }
 
+/// A read that timed out says so in words: the socket's own "Resource temporarily
+/// unavailable" (what a read timeout is on Linux) tells an operator nothing.
+fn late(e: SourceError, timeout: Duration) -> SourceError {
+    match e {
+        SourceError::Io { what, source }
+            if matches!(
+                source.kind(),
+                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+            ) =>
+        {
+            let why = format!("no fresh frame within {:.1} s", timeout.as_secs_f64());
+            io_err(what, std::io::Error::new(std::io::ErrorKind::TimedOut, why))
+        }
+        e => e,
+    }
+}
+
 impl Frames for CameraStream {
     fn fresh(
         &mut self,
@@ -81,12 +98,15 @@ impl Frames for CameraStream {
         let result = (|| loop {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Err(io_err(what.clone(), std::io::ErrorKind::TimedOut.into()));
+                return Err(late(
+                    io_err(what.clone(), std::io::ErrorKind::TimedOut.into()),
+                    timeout,
+                ));
             }
             let conn = self.open(left)?;
             conn.set_read_timeout(Some(left))
                 .map_err(|e| io_err(what.clone(), e))?;
-            match read_frame(conn, &what)? {
+            match read_frame(conn, &what).map_err(|e| late(e, timeout))? {
                 Some(f) if f.capture >= not_before => return Ok(f),
                 Some(_) => {} // captured before the look asked
                 None => {

@@ -233,16 +233,19 @@ struct Track {
 }
 
 /// Runs `mission` with `crew`; `max_fruits` is the operator's limit (0 = none). `note` gets
-/// one line per step.
+/// one line per step. Every safety stop counted after `stops_seen` (the link's count read
+/// before the start was acknowledged) ends it: an abort pressed the moment the ground station
+/// heard "started" is not lost while the mission sets up.
 pub fn fly<A: ArmActuator, F: Frames>(
     crew: Crew<'_, A, F>,
     mission: &Mission,
     max_fruits: u32,
+    stops_seen: u64,
     note: &mut dyn FnMut(&Note),
 ) -> MissionReport {
     let start = crew.link.now();
     let mut run = Run {
-        stops_seen: crew.link.safety().stops,
+        stops_seen,
         crew,
         mission,
         start,
@@ -668,15 +671,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         let mut new = 0;
         for f in &perceived.located.fruits {
             let ned = mount.to_ned(&pose, &f.position_arm_m);
-            let ped_arm_mm = f.peduncle_arm_m.map_or_else(
-                || {
-                    self.crew
-                        .planner
-                        .peduncle_rule(&(f.position_arm_m * 1000.0), &pose.attitude)
-                },
-                |p| p * 1000.0,
-            );
-            let ped = mount.to_ned(&pose, &(ped_arm_mm / 1000.0));
+            let ped = mount.to_ned(&pose, &f.grasp_arm_m());
             let seen_s = self.elapsed();
             match tracks
                 .iter_mut()

@@ -33,8 +33,19 @@ pub struct Fruit {
     /// Its stem as seen in the depth image (camera frame), or why it was not found.
     pub peduncle: Result<Peduncle, PeduncleError>,
     /// The fixer's grasp point on the seen stem in the arm base frame (m); `None` when the
-    /// stem was not found (the paper's "straight up from the centre" is the fallback then).
+    /// stem was not found ([`Fruit::shape_grasp_arm_m`] is the fallback then).
     pub peduncle_arm_m: Option<Point3<f64>>,
+    /// The grasp point from the fruit's own shape, where no stem is seen: the paper's point
+    /// straight up, moved over the tilted fruit's stem end ([`peduncle::shape_grasp`]; arm
+    /// base frame, m).
+    pub shape_grasp_arm_m: Point3<f64>,
+}
+
+impl Fruit {
+    /// The fixer's grasp point (arm base frame, m): on the seen stem, else from the shape.
+    pub fn grasp_arm_m(&self) -> Point3<f64> {
+        self.peduncle_arm_m.unwrap_or(self.shape_grasp_arm_m)
+    }
 }
 
 /// What happened to each detection: a fruit, or why there is no pose for it.
@@ -85,6 +96,9 @@ pub fn locate(
                     .is_some_and(|c| c.task_feasible());
                 let ped = peduncle::for_instance(inst, depth, depth_scale, camera, &pose, stem);
                 let peduncle_arm_m = ped.as_ref().ok().map(|p| camera.cam_to_arm * p.grasp_m);
+                let up = camera.cam_to_arm.inverse_transform_vector(&stem.up_arm);
+                let shape_grasp_arm_m =
+                    camera.cam_to_arm * peduncle::shape_grasp(&pose, &up, &stem.settings);
                 out.fruits.push(Fruit {
                     instance: i,
                     score: d.score,
@@ -96,6 +110,7 @@ pub fn locate(
                     feasible,
                     peduncle: ped,
                     peduncle_arm_m,
+                    shape_grasp_arm_m,
                 });
             }
             Err(e) => out.rejected.push((d.bbox, e.to_string())),

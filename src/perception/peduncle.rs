@@ -203,6 +203,40 @@ fn line_distance(p: &Point3<f64>, o: &Point3<f64>, d: &Vector3<f64>) -> f64 {
 }
 
 /// Height of the fruit's top above its centre: the pose box's support along up.
+/// The grasp point where no stem is seen, from the fruit's own shape (camera optical frame,
+/// m): the paper's rule (`grasp_height_m` straight up from the centre) moved to the vertical
+/// through the fruit's stem end. A hanging fruit is tilted (up to ~25 deg in the orchard), so
+/// its stem end, and the peduncle growing out of it, are off the vertical through its centre
+/// by up to half its length times the tilt's sine: 20-30 mm, more than the jaw forgives. The
+/// long axis is the pose's principal axis of largest extent, turned up; the stem end lies
+/// half that extent along it. A fruit too round to show an axis (longest extent under
+/// [`SHAPE_MIN_ELONGATION`] times the next) or leaning more than [`SHAPE_MAX_TILT_DEG`] keeps
+/// the paper's point.
+pub fn shape_grasp(pose: &FruitPose, up: &Vector3<f64>, s: &PeduncleSettings) -> Point3<f64> {
+    let c = pose.center_m;
+    let straight_up = c + up * s.grasp_height_m;
+    let Some(up) = up.try_normalize(1e-9) else {
+        return straight_up;
+    };
+    let mut order = [0, 1, 2];
+    order.sort_by(|&i, &j| pose.extents_m[j].total_cmp(&pose.extents_m[i]));
+    let (long, next) = (pose.extents_m[order[0]], pose.extents_m[order[1]]);
+    let mut axis: Vector3<f64> = pose.axes.matrix().column(order[0]).into_owned();
+    if axis.dot(&up) < 0.0 {
+        axis = -axis;
+    }
+    if long < SHAPE_MIN_ELONGATION * next || axis.dot(&up) < SHAPE_MAX_TILT_DEG.to_radians().cos() {
+        return straight_up;
+    }
+    let stem_end = c + axis * (long / 2.0);
+    stem_end + up * (s.grasp_height_m - (stem_end - c).dot(&up))
+}
+
+/// See [`shape_grasp`]: the orchard's fruit are 1.35-1.6 times as long as wide.
+pub const SHAPE_MIN_ELONGATION: f64 = 1.15;
+/// See [`shape_grasp`].
+pub const SHAPE_MAX_TILT_DEG: f64 = 40.0;
+
 fn fruit_top(pose: &FruitPose, up: &Vector3<f64>) -> f64 {
     (0..3)
         .map(|i| pose.axes.matrix().column(i).dot(up).abs() * pose.extents_m[i] / 2.0)
@@ -760,5 +794,46 @@ mod tests {
         broken.center_m = Point3::new(0.0, 0.0, -0.5);
         assert!(call(&depth, None, &broken, UP).is_err());
         assert!(call(&vec![u16::MAX; depth.len()], None, &pose, UP).is_err());
+    }
+
+    /// A fruit pose with its long axis (extent `long`) along `axis`, the others 60 mm.
+    fn egg(axis: Vector3<f64>, long: f64) -> FruitPose {
+        let a = axis.normalize();
+        let b = a.cross(&Vector3::z()).normalize();
+        let c = a.cross(&b);
+        FruitPose {
+            center_m: Point3::new(0.0, 0.0, 0.5),
+            centroid_m: Point3::new(0.0, 0.0, 0.47),
+            axes: nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+                b, a, c,
+            ])),
+            euler_rad: [0.0; 3],
+            extents_m: [0.06, long, 0.06],
+            points: 500,
+            candidates: 500,
+        }
+    }
+
+    #[test]
+    fn the_shape_rule_moves_the_grasp_point_over_a_tilted_fruits_stem_end() {
+        let s = PeduncleSettings::default();
+        // Camera optical frame: up is -y.
+        let up = -Vector3::y();
+        // 90 mm long, its axis given pointing down and 20 deg towards +x: turned up, the stem
+        // end leans towards -x.
+        let tilt = 20f64.to_radians();
+        let axis = Vector3::new(tilt.sin(), tilt.cos(), 0.0);
+        let g = shape_grasp(&egg(axis, 0.09), &up, &s);
+        // Over the stem end, 45 mm along the axis: sideways by 45 sin(20 deg) = 15.4 mm; at
+        // the grasp height above the centre.
+        assert!((g.x + 0.045 * tilt.sin()).abs() < 1e-9, "{g:?}");
+        assert!((g.y + s.grasp_height_m).abs() < 1e-9, "{g:?}");
+        assert!((g.z - 0.5).abs() < 1e-9, "{g:?}");
+        // A round fruit shows no axis, and one lying on its side is no hanging fruit: both
+        // keep the paper's point straight up.
+        let straight = Point3::new(0.0, -s.grasp_height_m, 0.5);
+        assert_eq!(shape_grasp(&egg(axis, 0.065), &up, &s), straight);
+        let lying = Vector3::new(1.0, 0.2, 0.0);
+        assert_eq!(shape_grasp(&egg(lying, 0.09), &up, &s), straight);
     }
 }

@@ -318,6 +318,11 @@ struct Cand {
 }
 
 impl<'a> Planner<'a> {
+    /// The robot it plans for.
+    pub fn robot(&self) -> &'a Robot {
+        self.robot
+    }
+
     /// A planner for `robot` with its workspace `map` (for reposition suggestions) and its
     /// mounting (the attitude is of the body; the plan is in the arm frame). Checks `cfg`:
     /// positive limits and a drop pose within limits, clear of the chassis and the stowed fixer.

@@ -37,6 +37,13 @@ pub const WRIST_STROKE_RAD: f64 = 2.0 * std::f64::consts::FRAC_PI_3;
 /// Friction force with which the soft fingers hold a fruit against a pull (N). Estimate:
 /// several times the heaviest scene fruit's weight (~3.7 N).
 pub const GRIP_FORCE_N: f64 = 15.0;
+/// Friction force with which the closed jaw holds the peduncle against a pull along the jaw
+/// (N). Estimate: the jaw's servo (~1.67 N·m) on a ~30 mm lever presses ~50 N; a friction
+/// coefficient of ~0.2 on a wet green stem leaves ~10 N.
+pub const JAW_GRIP_FORCE_N: f64 = 10.0;
+/// Lateral stiffness of the fruiting twig the peduncle hangs from (N/m). Chosen: a thin twig
+/// that a ~200 g fruit bends ~1 cm, so a 10 N pull moves it 5 cm.
+pub const TWIG_BENDING_N_PER_M: f64 = 200.0;
 
 /// In-plane directions sampled for the silhouette fit (1° steps: the fit is exact to
 /// ~0.005 mm).
@@ -130,6 +137,21 @@ impl HangingFruit {
         ((tau - lo) / (hi - lo)).clamp(0.0, 1.0)
     }
 
+    /// How far the closed jaw may carry the peduncle point it holds, `clamp_m` above the stem
+    /// end, from where it was at rest before the peduncle slips out of the jaw (m): the jaw's
+    /// friction against the peduncle above the clamp (a bending cantilever) and the twig, in
+    /// series. Over a hover's drift (a few cm) the jaw holds and the fruit comes with it.
+    pub fn clamp_slip_m(&self, clamp_m: f64) -> f64 {
+        let above = (self.peduncle_length_m() - clamp_m).max(0.0);
+        JAW_GRIP_FORCE_N * (above.powi(3) / (3.0 * bending_rigidity()) + 1.0 / TWIG_BENDING_N_PER_M)
+    }
+
+    /// The peduncle point `along` metres from the stem end, at rest (NED).
+    pub(super) fn peduncle_point(&self, along: f64) -> Point3<f64> {
+        let ab = self.attach_ned - self.stem_end_ned;
+        self.stem_end_ned + ab * (along / ab.norm())
+    }
+
     /// How far the hand may displace the still-attached fruit before it is pulled out of the
     /// grip (m): the peduncle's bending spring against the grip force.
     pub fn pull_out_m(&self) -> f64 {
@@ -176,7 +198,7 @@ impl HangingFruit {
 
     /// Nearest point of the peduncle to `p` (NED): distance (m) and distance from the stem
     /// end along the peduncle (m).
-    pub(super) fn peduncle_nearest(&self, p: &Point3<f64>) -> (f64, f64) {
+    pub fn peduncle_nearest(&self, p: &Point3<f64>) -> (f64, f64) {
         let ab = self.attach_ned - self.stem_end_ned;
         let len = ab.norm();
         let s = ((p - self.stem_end_ned).dot(&ab) / (len * len)).clamp(0.0, 1.0);

@@ -27,6 +27,13 @@
 //! its staging point is within `(JAW_OPENING_MM - 2 PEDUNCLE_RADIUS_M) / 2` (16 mm) of the
 //! peduncle's axis, at a point at least [`JAW_HALF_WIDTH_MM`] from either end (not on the
 //! fruit's shoulder, not on the branch). It holds until the jaw opens past [`JAW_RELEASED`].
+//! Closing pulls the peduncle into the jaw, and from then on the held point moves with the jaw:
+//! the fruit below it hangs from the vehicle, translated by the jaw's displacement from that
+//! point at rest, while the peduncle above and the twig bend (why the paper adds the fixer: it
+//! "stabilizes" the fruit for the gripper). Carried farther than
+//! [`HangingFruit::clamp_slip_m`] (the jaw's friction against those springs; ~5-11 cm over the
+//! scene's peduncles, beyond the hover guard's tolerance) the peduncle slips out and the fruit
+//! springs back to rest; so it does when the jaw opens.
 //!
 //! # The peduncle (an elastic spring) and detachment
 //! The peduncle (diameter `d`, length `l_p` from the stem end to the branch) is a torsional
@@ -51,11 +58,12 @@
 //! (LX-16A, ~17 kg·cm = 1.67 N·m at 7 V, paper Sec. II-B). The tests check (a) and (b).
 //!
 //! A captured fruit moves with the hand. Still attached, it is pulled out of the fingers when
-//! the hand has displaced it from its rest pose by more than the peduncle's bending spring lets
-//! the grip hold: `δ = F_grip l_p³ / (3 EI)` ([`GRIP_FORCE_N`]; 28-170 mm over the scene's
-//! peduncles); it then springs back to rest. Fruit mass does not enter: the scene's fruits, at
-//! ~1 g/cm³ over their own volume `(2/3) π r² (h_top + h_bottom)`, weigh ~70-380 g (~180 g at
-//! 9 cm, like a 150-300 g Hass), under 4 N, far below the grip.
+//! the hand has displaced it from where it hangs (at rest, or where the jaw carries it) by more
+//! than the peduncle's bending spring lets the grip hold: `δ = F_grip l_p³ / (3 EI)`
+//! ([`GRIP_FORCE_N`]; 28-170 mm over the scene's peduncles); it then springs back to rest.
+//! Fruit mass does not enter: the scene's fruits, at ~1 g/cm³ over their own volume
+//! `(2/3) π r² (h_top + h_bottom)`, weigh ~70-380 g (~180 g at 9 cm, like a 150-300 g Hass),
+//! under 4 N, far below the grip.
 //!
 //! # Harvest, drop
 //! A detached fruit in the closed hand is harvested when the hand reaches the deposit (its
@@ -222,6 +230,8 @@ pub struct JawClosing {
     pub error_mm: f64,
     /// Whether it holds the peduncle.
     pub held: bool,
+    /// Whether the peduncle later slipped out of the closed jaw (carried too far).
+    pub slipped: bool,
 }
 
 /// What went wrong.
@@ -273,6 +283,10 @@ struct Clamp {
     fruit: usize,
     /// Clamp point's distance from the stem end (m).
     from_stem_m: f64,
+    /// The clamp point at rest (NED, m): the fruit is displaced by the jaw's offset from it.
+    at_rest: Point3<f64>,
+    /// How far the jaw may carry the clamp point before the peduncle slips out (m).
+    slip_m: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -282,7 +296,16 @@ struct FruitBody {
     outcome: Outcome,
     /// The last jaw closing on its peduncle missed by this much (mm).
     fixer_missed_mm: Option<f64>,
+    /// Displacement from rest by the jaw holding its peduncle (NED, m).
+    shift: Vector3<f64>,
     gone: bool,
+}
+
+impl FruitBody {
+    /// Centre now, unless in the hand (NED, m).
+    fn center(&self) -> Point3<f64> {
+        self.fruit.center_ned + self.shift
+    }
 }
 
 /// The arm and fruit physics of one scene.
@@ -328,6 +351,7 @@ impl HarvestPhysics {
                 breaking_torque_nm: rng.random_range(lo..hi),
                 outcome: Outcome::Untouched,
                 fixer_missed_mm: None,
+                shift: Vector3::zeros(),
                 gone: false,
             })
             .collect();
@@ -367,8 +391,9 @@ impl HarvestPhysics {
             self.close_jaw(input.t, &Point3::from(jaw.translation.vector));
         } else if self.jaw_closed && arms.jaw < JAW_RELEASED {
             self.jaw_closed = false;
-            self.clamp = None;
+            self.unclamp();
         }
+        self.follow_jaw(&Point3::from(jaw.translation.vector));
         if !self.fingers_closed && arms.fingers >= FINGERS_CLOSED {
             self.fingers_closed = true;
             self.close_fingers(input.t, arms.wrist_rad);
@@ -447,23 +472,24 @@ impl HarvestPhysics {
     }
 
     /// The nearest fruit still on the tree by `dist` (m), if any.
-    fn nearest(&self, dist: impl Fn(&HangingFruit) -> f64) -> Option<(usize, f64)> {
+    fn nearest(&self, dist: impl Fn(&FruitBody) -> f64) -> Option<(usize, f64)> {
         self.fruits
             .iter()
             .enumerate()
             .filter(|(_, b)| !b.gone)
-            .map(|(i, b)| (i, dist(&b.fruit)))
+            .map(|(i, b)| (i, dist(b)))
             .min_by(|a, b| a.1.total_cmp(&b.1))
     }
 
     fn close_jaw(&mut self, t: Timestamp, jaw: &Point3<f64>) {
         let margin_mm = (JAW_OPENING_MM - 2000.0 * PEDUNCLE_RADIUS_M) / 2.0;
-        let near = self.nearest(|f| f.peduncle_nearest(jaw).0);
+        let near = self.nearest(|b| b.fruit.peduncle_nearest(jaw).0);
         let mut closing = JawClosing {
             t,
             fruit: None,
             error_mm: near.map_or(f64::INFINITY, |(_, d)| d * 1000.0),
             held: false,
+            slipped: false,
         };
         if let Some((i, _)) = near.filter(|&(_, d)| d * 1000.0 <= NEAR_MM) {
             let body = &mut self.fruits[i];
@@ -478,6 +504,8 @@ impl HarvestPhysics {
                 self.clamp = Some(Clamp {
                     fruit: i,
                     from_stem_m: along,
+                    at_rest: body.fruit.peduncle_point(along),
+                    slip_m: body.fruit.clamp_slip_m(along),
                 });
             } else {
                 body.fixer_missed_mm = Some(closing.error_mm);
@@ -491,11 +519,32 @@ impl HarvestPhysics {
         self.jaw_closings.push(closing);
     }
 
+    /// The jaw let go: the fruit it held springs back to rest (unless in the hand).
+    fn unclamp(&mut self) {
+        if let Some(c) = self.clamp.take() {
+            self.fruits[c.fruit].shift = Vector3::zeros();
+        }
+    }
+
+    /// The held peduncle point follows the jaw, and the fruit with it, until it slips out.
+    fn follow_jaw(&mut self, jaw: &Point3<f64>) {
+        let Some(c) = self.clamp else { return };
+        let d = jaw - c.at_rest;
+        if d.norm() > c.slip_m {
+            self.unclamp();
+            if let Some(closing) = self.jaw_closings.last_mut() {
+                closing.slipped = true;
+            }
+        } else {
+            self.fruits[c.fruit].shift = d;
+        }
+    }
+
     fn close_fingers(&mut self, t: Timestamp, wrist: f64) {
         let hand = self.hand;
         let at = Point3::from(hand.translation.vector);
         let axis = hand.rotation * Vector3::x();
-        let near = self.nearest(|f| (f.center_ned - at).norm());
+        let near = self.nearest(|b| (b.center() - at).norm());
         let Some((i, d)) = near else {
             self.hand_closings.push(HandClosing {
                 t,
@@ -509,7 +558,7 @@ impl HarvestPhysics {
             return;
         };
         let body = &mut self.fruits[i];
-        let e = (body.fruit.center_ned - at) * 1000.0;
+        let e = (body.center() - at) * 1000.0;
         let axial = e.dot(&axis);
         let lateral = e - axis * axial;
         let on = d * 1000.0 <= NEAR_MM;
@@ -529,7 +578,7 @@ impl HarvestPhysics {
             body.outcome = Outcome::InHand { detached: false };
             self.held = Some(Held {
                 fruit: i,
-                offset: hand.inverse_transform_point(&body.fruit.center_ned).coords,
+                offset: hand.inverse_transform_point(&body.center()).coords,
                 wrist_at_capture: wrist,
                 detached: false,
             });
@@ -558,7 +607,7 @@ impl HarvestPhysics {
                 body.outcome = Outcome::InHand { detached: true };
             } else {
                 let at = self.hand * Point3::from(held.offset);
-                if (at - body.fruit.center_ned).norm() > body.fruit.pull_out_m() {
+                if (at - body.center()).norm() > body.fruit.pull_out_m() {
                     self.held = None;
                     body.outcome = attached_failure(body);
                     return;
@@ -623,7 +672,7 @@ impl HarvestPhysics {
             .map(|(i, b)| {
                 let c = match self.held {
                     Some(h) if h.fruit == i => self.hand * Point3::from(h.offset),
-                    _ => b.fruit.center_ned,
+                    _ => b.center(),
                 };
                 (b.fruit.id, c)
             })

@@ -427,11 +427,8 @@ impl Rig<'_> {
         let homes = self.v.robot.homes();
         let chosen = perceived.located.fruits.iter().find_map(|f| {
             let mm = f.position_arm_m * 1000.0;
-            // The fixer grasps the stem where perception saw it, else by the paper's rule.
-            let ped = f.peduncle_arm_m.map_or_else(
-                || self.planner.peduncle_rule(&mm, &est.attitude),
-                |p| p * 1000.0,
-            );
+            // The fixer grasps the stem where perception saw it, else by the fruit's shape.
+            let ped = f.grasp_arm_m() * 1000.0;
             self.planner
                 .plan_grasp(&mm, &ped, &est.attitude, homes)
                 .ok()

@@ -4,6 +4,7 @@
 
 use anyhow::{Context, Result};
 use avoharvest::estimate::state::VehiclePose;
+use avoharvest::harvest::aloft::in_arm_frame;
 use avoharvest::harvest::guard::HoverGuard;
 use avoharvest::harvest::runner::Surroundings;
 use avoharvest::link::driver::LinkHandle;
@@ -281,8 +282,15 @@ impl Surroundings for Around<'_> {
             .vehicle
             .latest_estimate()
             .map_err(|e| format!("{e:#}"))?;
-        let fruit_mm = self.mounting.to_arm(&pose, &self.target_ned) * 1000.0;
-        let peduncle_mm = self.mounting.to_arm(&pose, &self.peduncle_ned) * 1000.0;
+        let (fruit_mm, peduncle_mm) = in_arm_frame(
+            self.planner.robot(),
+            self.mounting,
+            &pose,
+            arm,
+            &standing[ArmId::Fixer as usize],
+            &self.target_ned,
+            &self.peduncle_ned,
+        );
         self.planner
             .correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
             .map_err(|e| e.to_string())

@@ -197,6 +197,9 @@ pub struct FaultReport {
     /// COMMAND_ACK result (`MAV_RESULT_IN_PROGRESS` when a mission started; it is aborted at
     /// once) and the companion's STATUSTEXTs meanwhile, joined by ` | ` (a refusal's reason).
     pub restart: Option<(String, String)>,
+    /// When that start was allowed: from its abort to the mission's report (s); `None` when it
+    /// did not end within 20 s (the abort was lost).
+    pub restart_ended_s: Option<f64>,
 }
 
 /// The longest a mode change or a battery level takes to reach the companion (s): ArduPilot
@@ -513,6 +516,7 @@ pub async fn run(
                     time_to_stowed_s: None,
                     setpoints_after: 0,
                     restart: None,
+                    restart_ended_s: None,
                 });
             }
         }
@@ -607,18 +611,9 @@ pub async fn run(
         }
     }
 
-    let report = tokio::time::timeout(Duration::from_secs(10), async {
-        while let Some(e) = companion.events.recv().await {
-            if let EngineEvent::Report(r) = e {
-                return Some(*r);
-            }
-        }
-        None
-    })
-    .await
-    .ok()
-    .flatten()
-    .context("the companion sent no mission report")?;
+    let report = mission_report(&mut companion.events, 10.0)
+        .await
+        .context("the companion sent no mission report")?;
 
     // After a fault the mission ends once the arms have stowed; the world watches on a
     // little to see them stand still and no setpoint arrive.
@@ -650,8 +645,16 @@ pub async fn run(
             .is_some_and(|a| a.0 == "MAV_RESULT_IN_PROGRESS")
         {
             let abort = command(MavCmd::MAV_CMD_USER_2, 0.0, 0.0, 0);
+            let aborted = Instant::now();
             gcs.send_to(&encode(header, &abort), mock_addr).await?;
             ground_answer(&gcs, &mut texts, MavCmd::MAV_CMD_USER_2, 10.0).await;
+            // That mission ends before the world stops under it.
+            f.restart_ended_s = mission_report(&mut companion.events, 20.0)
+                .await
+                .map(|_| aborted.elapsed().as_secs_f64());
+            if f.restart_ended_s.is_none() {
+                say("warning: the mission started after the fault did not end within 20 s");
+            }
         }
         f.restart = answer;
     }
@@ -686,6 +689,24 @@ pub async fn run(
     }
     say(&format!("demo done in {:.0} s", t0.elapsed().as_secs_f64()));
     Ok(summary)
+}
+
+/// The next mission report among the companion's events within `secs`, if one comes.
+async fn mission_report(
+    events: &mut tokio::sync::mpsc::UnboundedReceiver<EngineEvent>,
+    secs: f64,
+) -> Option<MissionReport> {
+    tokio::time::timeout(Duration::from_secs_f64(secs), async {
+        while let Some(e) = events.recv().await {
+            if let EngineEvent::Report(r) = e {
+                return Some(*r);
+            }
+        }
+        None
+    })
+    .await
+    .ok()
+    .flatten()
 }
 
 /// The companion's answer to `cmd` within `secs`: its final COMMAND_ACK result, or

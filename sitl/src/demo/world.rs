@@ -59,6 +59,17 @@ pub struct WorldFruit {
     pub outcome: String,
 }
 
+/// A fruit's physics id in a log line, `none` when nothing was near.
+fn name(fruit: Option<usize>) -> String {
+    fruit.map_or_else(|| "none".into(), |i| i.to_string())
+}
+
+/// Jaw closings, hand closings and slips so far.
+fn closings(p: &HarvestPhysics) -> (usize, usize, usize) {
+    let slips = p.jaw_closings().iter().filter(|j| j.slipped).count();
+    (p.jaw_closings().len(), p.hand_closings().len(), slips)
+}
+
 /// The class and a few words for `o`: short enough to label a fruit in a figure.
 pub fn describe(o: &Outcome) -> (Verdict, String) {
     match o {
@@ -203,12 +214,38 @@ impl World {
         let (pose, velocity_ned_mps) = self.truth();
         let mut physics = self.physics.lock().unwrap_or_else(PoisonError::into_inner);
         let before = physics.violations().len();
+        let (jaws, hands, slipped) = closings(&physics);
         physics.step(&StepInput {
             t,
             pose,
             velocity_ned_mps,
             arms,
         });
+        // What the world judged, as it happened: why an attempt fails is read here.
+        let (jaws_now, hands_now, slipped_now) = closings(&physics);
+        if let Some(j) = physics.jaw_closings().last().filter(|_| jaws_now > jaws) {
+            tracing::info!(
+                "world: jaw closed {:.0} mm from the nearest peduncle (fruit {}): {}",
+                j.error_mm,
+                name(j.fruit),
+                if j.held { "holds" } else { "missed" }
+            );
+        }
+        if slipped_now > slipped {
+            tracing::info!("world: the peduncle slipped out of the jaw (carried too far)");
+        }
+        if let Some(h) = physics.hand_closings().last().filter(|_| hands_now > hands) {
+            tracing::info!(
+                "world: fingers closed {:.0} mm from fruit {} ({:.0} mm along the hand, \
+                 {:.0} mm across, {:.0} mm slack): {}",
+                h.error_mm,
+                name(h.fruit),
+                h.axial_mm,
+                h.lateral_mm,
+                h.slack_mm,
+                if h.captured { "captured" } else { "missed" }
+            );
+        }
         if physics.violations().len() > before {
             // Where the arms truly were: what a reader of the violation needs first.
             let deg = |q: &avoharvest::model::robot::Joints| {
