@@ -12,7 +12,7 @@ mod flight;
 
 use avoharvest::tlog::summary::summarise_file;
 use avoharvest_sitl::arms::ABORT_GRACE_S;
-use avoharvest_sitl::demo::{Conditions, DemoSummary, Fault};
+use avoharvest_sitl::demo::{Conditions, DemoSummary, Fault, LOST_ACK};
 use flight::{fly, Flight};
 
 /// The arms stow within this of the moment the companion can know of a fault (s): the
@@ -47,7 +47,11 @@ fn row(fault: Option<Fault>, conditions: Conditions, e: &Expect) -> Flight {
         "{name}: final {}, {}; fault {:?}; harvested {}/{}; texts {:#?}",
         s.final_ack, s.mission_end, s.fault, s.fruits_harvested, s.fruits_attempted, s.ground_texts
     );
-    assert_eq!(s.final_ack, e.final_ack);
+    // Over a lossy link the one final COMMAND_ACK is lost like any frame (MAVLink sends it
+    // once: 20 % of the time at 20 % loss); the mission's end, below, is then what counts.
+    if !(conditions.loss > 0.0 && s.final_ack == LOST_ACK) {
+        assert_eq!(s.final_ack, e.final_ack);
+    }
     assert!(s.mission_end.starts_with(e.end), "{}", s.mission_end);
     assert!(
         s.ground_texts.iter().any(|t| t.contains(e.said)),

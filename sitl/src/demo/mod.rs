@@ -162,6 +162,11 @@ pub struct Conditions {
 
 /// A disk that is always full: every write fails with "no space left on device".
 const FULL_DISK: &str = "/dev/full";
+/// The summary's `final_ack` when the ground station never heard it.
+pub const LOST_ACK: &str = "none (lost on the link)";
+/// How long after the companion reported its mission's end the ground station stops waiting
+/// for the final COMMAND_ACK (s): longer than a [`LINK_CUT_S`], after which it is replayed.
+const LOST_ACK_S: f64 = 10.0;
 /// How long a [`Fault::LinkCut`] lasts (s).
 pub const LINK_CUT_S: f64 = 5.0;
 /// How far a [`Fault::GpsGlitch`] moves the position estimate (m, east), and for how long (s).
@@ -274,7 +279,8 @@ pub struct DemoSummary {
     pub seed: u64,
     /// Attitude and drift compensation was on.
     pub compensation: bool,
-    /// The final COMMAND_ACK the ground station received, e.g. `MAV_RESULT_ACCEPTED`.
+    /// The final COMMAND_ACK the ground station received, e.g. `MAV_RESULT_ACCEPTED`;
+    /// [`LOST_ACK`] when it never came.
     pub final_ack: String,
     /// How the companion says the mission ended.
     pub mission_end: String,
@@ -459,8 +465,29 @@ pub async fn run(
     let mut fault: Option<FaultReport> = None;
     let mut setpoints_at_fault: Option<u64> = None;
     let mut cut_until: Option<f64> = None;
+    // The companion's own report once its mission ended (what a real ground station lacks):
+    // MAVLink sends the final COMMAND_ACK once, and a lossy link may drop it.
+    let mut reported: Option<(MissionReport, f64)> = None;
     let final_ack = loop {
         let el = mission_t0.elapsed().as_secs_f64();
+        if reported.is_none() {
+            while let Ok(e) = companion.events.try_recv() {
+                if let EngineEvent::Report(r) = e {
+                    reported = Some((*r, el));
+                    break;
+                }
+            }
+        }
+        if reported
+            .as_ref()
+            .is_some_and(|(_, at)| el > at + LOST_ACK_S)
+        {
+            say(&format!(
+                "ground station: no final COMMAND_ACK {LOST_ACK_S:.0} s after the mission ended: \
+                 lost on the link"
+            ));
+            break None;
+        }
         if let (Some(due), Some(kind), None) = (fault_due, cfg.fault, &fault) {
             if el >= due {
                 say(&format!("[{el:5.1} s] world: fault {kind:?}"));
@@ -579,7 +606,7 @@ pub async fn run(
                     // Not ready yet: the next resend asks again.
                     first_answer = false;
                 } else {
-                    break a.result;
+                    break Some(a.result);
                 }
             }
             MavMessage::STATUSTEXT(s) => {
@@ -595,7 +622,8 @@ pub async fn run(
             _ => {}
         }
     };
-    say(&format!("ground station: final COMMAND_ACK {final_ack:?}"));
+    let final_ack = final_ack.map_or_else(|| LOST_ACK.to_string(), |r| format!("{r:?}"));
+    say(&format!("ground station: final COMMAND_ACK {final_ack}"));
     // An abort's own ack (and its STATUSTEXT) follows the start's CANCELLED: keep listening a
     // moment for them.
     if let Some(f) = fault
@@ -611,9 +639,12 @@ pub async fn run(
         }
     }
 
-    let report = mission_report(&mut companion.events, 10.0)
-        .await
-        .context("the companion sent no mission report")?;
+    let report = match reported {
+        Some((r, _)) => r,
+        None => mission_report(&mut companion.events, 10.0)
+            .await
+            .context("the companion sent no mission report")?,
+    };
 
     // After a fault the mission ends once the arms have stowed; the world watches on a
     // little to see them stand still and no setpoint arrive.
@@ -666,7 +697,7 @@ pub async fn run(
 
     let seen = Ground {
         fault,
-        final_ack: format!("{final_ack:?}"),
+        final_ack,
         progress_acks,
         status_texts,
         ground_texts,
