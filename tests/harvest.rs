@@ -692,7 +692,7 @@ fn read_backs_lost_for_a_while_are_asked_again_and_the_harvest_completes() {
 #[test]
 fn once_the_jaw_holds_the_gripper_aims_below_the_jaw_however_the_vehicle_drifted() {
     use avoharvest::estimate::state::VehiclePose;
-    use avoharvest::harvest::aloft::in_arm_frame;
+    use avoharvest::harvest::aloft::Target;
     use nalgebra::Point3;
     let v = avoharvest::load_validated(None, None).unwrap();
     let mounting = avoharvest::model::frames::Mounting::new(&v.config.mounting);
@@ -709,17 +709,11 @@ fn once_the_jaw_holds_the_gripper_aims_below_the_jaw_however_the_vehicle_drifted
         ned_m: planned.ned_m + Vector3::new(0.03, -0.02, 0.01),
         ..planned
     };
-    let at = |pose: &VehiclePose, arm| {
-        in_arm_frame(
-            &v.robot,
-            &mounting,
-            pose,
-            arm,
-            &fixer,
-            &fruit_ned,
-            &peduncle_ned,
-        )
+    let target = Target {
+        fruit_ned,
+        peduncle_ned,
     };
+    let at = |pose: &VehiclePose, arm| target.in_arm_frame(&v.robot, &mounting, pose, arm, &fixer);
     // The fixer moves in on the fruit fixed in the world: the drift shows in the arm frame.
     let (f0, _) = at(&planned, ArmId::Fixer);
     let (f1, p1) = at(&drifted, ArmId::Fixer);

@@ -5,7 +5,7 @@
 //!
 //! The fruit and its peduncle are fixed in local NED where perception put them (at the pose
 //! estimated for the frame's capture) until the fixer's jaw closes on the peduncle; from then
-//! the fruit hangs from the jaw ([`in_arm_frame`]). A correction re-expresses them in the arm
+//! the fruit hangs from the jaw ([`Target::in_arm_frame`]). A correction re-expresses them in the arm
 //! frame at the latest pose, so the arms follow the vehicle's attitude and drift.
 
 use nalgebra::Point3;
@@ -22,37 +22,65 @@ use crate::plan::{BimanualPlan, Correction, Planner};
 /// How often the runner looks at the sequence (s).
 pub const LOOK_S: f64 = 0.01;
 
-/// The chosen fruit's centre and its peduncle grasp point in the arm frame (mm) at `pose`, for
-/// `arm`'s correction, with the fixer standing at `fixer`; `fruit_ned` and `peduncle_ned` are
-/// where perception put them (local NED, m).
-///
-/// The fixer moves in first, while the fruit hangs still in the world: it is where perception
-/// put it. The gripper moves in only after the jaw closed on the peduncle (a
-/// [`crate::harvest::sequence::Sequence`] refuses plans that stage it first), and a held
-/// peduncle moves with the jaw, which the fixer holds still in the arm frame, however the
-/// vehicle drifts: the grasp point is where the jaw stands and the centre hangs below it by
-/// perception's offset between the two, a world vector (the fruit hangs under gravity).
-pub fn in_arm_frame(
-    robot: &Robot,
-    mounting: &Mounting,
-    pose: &VehiclePose,
-    arm: ArmId,
-    fixer: &Joints,
-    fruit_ned: &Point3<f64>,
-    peduncle_ned: &Point3<f64>,
-) -> (Point3<f64>, Point3<f64>) {
-    let (fruit, peduncle) = match arm {
-        ArmId::Fixer => (*fruit_ned, *peduncle_ned),
-        ArmId::Gripper => {
-            let jaw_mm = robot.arm(ArmId::Fixer).fk(fixer).translation.vector;
-            let jaw_ned = mounting.to_ned(pose, &Point3::from(jaw_mm / 1000.0));
-            (jaw_ned + (fruit_ned - peduncle_ned), jaw_ned)
-        }
-    };
-    (
-        mounting.to_arm(pose, &fruit) * 1000.0,
-        mounting.to_arm(pose, &peduncle) * 1000.0,
-    )
+/// The chosen fruit where perception put it (at the pose estimated for the frame's capture).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    /// Its centre (local NED, m).
+    pub fruit_ned: Point3<f64>,
+    /// Its peduncle grasp point (local NED, m).
+    pub peduncle_ned: Point3<f64>,
+}
+
+impl Target {
+    /// The centre and the grasp point in the arm frame (mm) at `pose`, for `arm`'s correction,
+    /// with the fixer standing at `fixer`.
+    ///
+    /// The fixer moves in first, while the fruit hangs still in the world: it is where
+    /// perception put it. The gripper moves in only after the jaw closed on the peduncle (a
+    /// [`crate::harvest::sequence::Sequence`] refuses plans that stage it first), and a held
+    /// peduncle moves with the jaw, which the fixer holds still in the arm frame, however the
+    /// vehicle drifts: the grasp point is where the jaw stands and the centre hangs below it
+    /// by perception's offset between the two, a world vector (the fruit hangs under gravity).
+    pub fn in_arm_frame(
+        &self,
+        robot: &Robot,
+        mounting: &Mounting,
+        pose: &VehiclePose,
+        arm: ArmId,
+        fixer: &Joints,
+    ) -> (Point3<f64>, Point3<f64>) {
+        let (fruit, peduncle) = match arm {
+            ArmId::Fixer => (self.fruit_ned, self.peduncle_ned),
+            ArmId::Gripper => {
+                let jaw_mm = robot.arm(ArmId::Fixer).fk(fixer).translation.vector;
+                let jaw_ned = mounting.to_ned(pose, &Point3::from(jaw_mm / 1000.0));
+                (jaw_ned + (self.fruit_ned - self.peduncle_ned), jaw_ned)
+            }
+        };
+        (
+            mounting.to_arm(pose, &fruit) * 1000.0,
+            mounting.to_arm(pose, &peduncle) * 1000.0,
+        )
+    }
+
+    /// `arm`'s move in of `plan`, corrected ([`Planner::correct`]) for this fruit as it is at
+    /// `pose` ([`Target::in_arm_frame`]), the arms standing at `standing` (gripper, fixer).
+    pub fn correct(
+        &self,
+        planner: &Planner<'_>,
+        mounting: &Mounting,
+        pose: &VehiclePose,
+        arm: ArmId,
+        plan: &BimanualPlan,
+        standing: [Joints; 2],
+    ) -> Result<Correction, String> {
+        let fixer = &standing[ArmId::Fixer as usize];
+        let (fruit_mm, peduncle_mm) =
+            self.in_arm_frame(planner.robot(), mounting, pose, arm, fixer);
+        planner
+            .correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
+            .map_err(|e| e.to_string())
+    }
 }
 
 /// A harvest in flight.
@@ -60,10 +88,7 @@ pub struct Aloft<'a> {
     link: &'a LinkHandle,
     planner: &'a Planner<'a>,
     mounting: &'a Mounting,
-    /// The chosen fruit's centre, fixed in local NED (m).
-    fruit_ned: Point3<f64>,
-    /// Its peduncle grasp point, fixed in local NED (m).
-    peduncle_ned: Point3<f64>,
+    target: Target,
     guard: HoverGuard,
     stops_seen: u64,
     /// Why the harvest stopped, once it did.
@@ -80,15 +105,13 @@ pub enum Stopped {
 }
 
 impl<'a> Aloft<'a> {
-    /// A harvest of the fruit at `fruit_ned` (stem grasp point `peduncle_ned`), guarded by
-    /// `guard`; link stops count from `stops_seen` (read before the harvest was chosen).
-    #[allow(clippy::too_many_arguments)]
+    /// A harvest of `target`, guarded by `guard`; link stops count from `stops_seen` (read
+    /// before the harvest was chosen).
     pub fn new(
         link: &'a LinkHandle,
         planner: &'a Planner<'a>,
         mounting: &'a Mounting,
-        fruit_ned: Point3<f64>,
-        peduncle_ned: Point3<f64>,
+        target: Target,
         guard: HoverGuard,
         stops_seen: u64,
     ) -> Self {
@@ -96,8 +119,7 @@ impl<'a> Aloft<'a> {
             link,
             planner,
             mounting,
-            fruit_ned,
-            peduncle_ned,
+            target,
             guard,
             stops_seen,
             stopped: None,
@@ -147,18 +169,8 @@ impl Surroundings for Aloft<'_> {
         standing: [Joints; 2],
     ) -> Result<Correction, String> {
         let pose = self.latest_pose()?;
-        let (fruit_mm, peduncle_mm) = in_arm_frame(
-            self.planner.robot(),
-            self.mounting,
-            &pose,
-            arm,
-            &standing[ArmId::Fixer as usize],
-            &self.fruit_ned,
-            &self.peduncle_ned,
-        );
-        self.planner
-            .correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
-            .map_err(|e| e.to_string())
+        self.target
+            .correct(self.planner, self.mounting, &pose, arm, plan, standing)
     }
 
     fn pace(&mut self) {

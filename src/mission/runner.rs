@@ -25,7 +25,7 @@ use serde::Serialize;
 use std::time::Duration;
 
 use crate::estimate::state::VehiclePose;
-use crate::harvest::aloft::{Aloft, Stopped};
+use crate::harvest::aloft::{Aloft, Stopped, Target};
 use crate::harvest::guard::HoverGuard;
 use crate::harvest::runner;
 use crate::harvest::sequence::{Outcome, Sequence, SequenceConfig};
@@ -883,8 +883,10 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             link,
             self.crew.planner,
             self.crew.mounting,
-            tracks[k].ned,
-            tracks[k].peduncle_ned,
+            Target {
+                fruit_ned: tracks[k].ned,
+                peduncle_ned: tracks[k].peduncle_ned,
+            },
             HoverGuard::new(self.hold_ned, tol),
             self.stops_seen,
         );

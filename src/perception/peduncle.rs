@@ -214,10 +214,10 @@ fn line_distance(p: &Point3<f64>, o: &Point3<f64>, d: &Vector3<f64>) -> f64 {
 /// the paper's point.
 pub fn shape_grasp(pose: &FruitPose, up: &Vector3<f64>, s: &PeduncleSettings) -> Point3<f64> {
     let c = pose.center_m;
-    let straight_up = c + up * s.grasp_height_m;
     let Some(up) = up.try_normalize(1e-9) else {
-        return straight_up;
+        return c;
     };
+    let straight_up = c + up * s.grasp_height_m;
     let mut order = [0, 1, 2];
     order.sort_by(|&i, &j| pose.extents_m[j].total_cmp(&pose.extents_m[i]));
     let (long, next) = (pose.extents_m[order[0]], pose.extents_m[order[1]]);

@@ -27,8 +27,6 @@ pub struct Correction {
     pub staging: Joints,
     /// The new staging point (mm, arm frame).
     pub staging_mm: Point3<f64>,
-    /// The peduncle grasp point for the fruit as it is now (mm, arm frame).
-    pub peduncle_mm: Point3<f64>,
 }
 
 impl Planner<'_> {
@@ -46,10 +44,9 @@ impl Planner<'_> {
         standing: [Joints; 2],
     ) -> Result<Correction, Why> {
         let up = self.up_arm(attitude);
-        let peduncle_mm = *peduncle_mm;
         let target = match id {
             ArmId::Gripper => *fruit_mm,
-            ArmId::Fixer => peduncle_mm,
+            ArmId::Fixer => *peduncle_mm,
         };
         let planned = &plan.arm(id).staging;
         let other = standing[1 - id as usize];
@@ -83,7 +80,6 @@ impl Planner<'_> {
                         retreat,
                         staging: c.q,
                         staging_mm: Point3::from(fk.translation.vector),
-                        peduncle_mm,
                     });
                 }
                 Err(e) => {

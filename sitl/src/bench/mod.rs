@@ -33,6 +33,7 @@ pub mod world;
 
 use anyhow::{Context, Result};
 use avoharvest::estimate::state::VehiclePose;
+use avoharvest::harvest::aloft::Target;
 use avoharvest::harvest::guard::HoverGuard;
 use avoharvest::harvest::runner;
 use avoharvest::harvest::sequence::{self, Sequence, SequenceConfig};
@@ -461,8 +462,10 @@ impl Rig<'_> {
             judge: &mut judge,
             planner: &self.planner,
             mounting: &self.mounting,
-            target_ned: self.mounting.to_ned(&est, &target_arm_m),
-            peduncle_ned: self.mounting.to_ned(&est, &peduncle_arm_m),
+            target: Target {
+                fruit_ned: self.mounting.to_ned(&est, &target_arm_m),
+                peduncle_ned: self.mounting.to_ned(&est, &peduncle_arm_m),
+            },
             guard,
             error: None,
         };

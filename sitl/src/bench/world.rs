@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result};
 use avoharvest::estimate::state::VehiclePose;
-use avoharvest::harvest::aloft::in_arm_frame;
+use avoharvest::harvest::aloft::Target;
 use avoharvest::harvest::guard::HoverGuard;
 use avoharvest::harvest::runner::Surroundings;
 use avoharvest::link::driver::LinkHandle;
@@ -230,10 +230,8 @@ pub struct Around<'a> {
     pub planner: &'a Planner<'a>,
     /// The arm-to-body mounting.
     pub mounting: &'a Mounting,
-    /// The chosen fruit, fixed in local NED where perception put it (m).
-    pub target_ned: Point3<f64>,
-    /// Its peduncle grasp point, fixed in local NED (m).
-    pub peduncle_ned: Point3<f64>,
+    /// The chosen fruit where perception put it.
+    pub target: Target,
     /// The hover guard (hovering only) and the safety stops already seen.
     pub guard: Option<(HoverGuard, u64)>,
     /// The first error of the world itself (a missing servo, no vehicle pose).
@@ -282,18 +280,8 @@ impl Surroundings for Around<'_> {
             .vehicle
             .latest_estimate()
             .map_err(|e| format!("{e:#}"))?;
-        let (fruit_mm, peduncle_mm) = in_arm_frame(
-            self.planner.robot(),
-            self.mounting,
-            &pose,
-            arm,
-            &standing[ArmId::Fixer as usize],
-            &self.target_ned,
-            &self.peduncle_ned,
-        );
-        self.planner
-            .correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
-            .map_err(|e| e.to_string())
+        self.target
+            .correct(self.planner, self.mounting, &pose, arm, plan, standing)
     }
 
     fn pace(&mut self) {
