@@ -157,6 +157,8 @@ enum Control {
     Battery(f64),
     GpsGlitch(Vector3<f64>, f64),
     ResetStreams,
+    DropCompanion,
+    Reboot(f64),
     Shutdown,
 }
 
@@ -197,6 +199,23 @@ impl AutopilotHandle {
         let _ = self.ctl.send(Control::ResetStreams);
     }
 
+    /// The companion's connection closes under it (a network or a router dropping a TCP
+    /// link); the autopilot takes a new connection at once.
+    pub fn drop_companion(&self) {
+        let _ = self.ctl.send(Control::DropCompanion);
+    }
+
+    /// The autopilot reboots: for `seconds` it hears and says nothing on any link and its
+    /// companion port is closed; then it is back as after a boot: the port open again, no
+    /// telemetry until requested, `time_boot_ms` and sequence numbers from 0, the mode the
+    /// pilot's switch gives (the flavour's hold mode), no position target. Parameters keep
+    /// their values (they are in its storage). The mock goes on flying the vehicle meanwhile,
+    /// holding where it was, and keeps it armed: a real autopilot rebooting in the air would
+    /// not, and the vehicle would fall; what this tests is the companion's side.
+    pub fn reboot(&self, seconds: f64) {
+        let _ = self.ctl.send(Control::Reboot(seconds));
+    }
+
     /// Stops the mock: its sockets close, as when an autopilot powers off.
     pub fn shutdown(&self) {
         let _ = self.ctl.send(Control::Shutdown);
@@ -232,6 +251,14 @@ pub async fn spawn(cfg: AutopilotConfig) -> Result<AutopilotHandle, transport::T
         state: state_rx,
         flavour,
     })
+}
+
+/// The next frame from the companion; never, while its port is closed.
+async fn companion_frame(comp: &mut Option<transport::Transport>) -> Option<Vec<u8>> {
+    match comp {
+        Some(c) => c.rx.recv().await,
+        None => std::future::pending().await,
+    }
 }
 
 /// What the companion-link faults do to one frame.
@@ -275,6 +302,10 @@ struct Mock {
     to_gcs: Vec<mpsc::Sender<Vec<u8>>>,
     last_command: Option<(u32, MavResult, f64)>,
     params: ParamTable,
+    /// Rebooting until this mock time (s).
+    booting_until: Option<f64>,
+    /// Mock time of the last boot (s): `time_boot_ms` counts from it.
+    booted_at: f64,
 }
 
 impl Mock {
@@ -315,6 +346,8 @@ impl Mock {
             to_gcs: Vec::new(),
             last_command: None,
             params,
+            booting_until: None,
+            booted_at: 0.0,
         }
     }
 
@@ -340,11 +373,14 @@ impl Mock {
 
     async fn run(
         mut self,
-        mut comp: transport::Transport,
+        comp: transport::Transport,
         gcs: Vec<transport::Transport>,
         mut ctl: mpsc::UnboundedReceiver<Control>,
     ) {
         self.to_companion = Some(comp.tx.clone());
+        // None while the companion's port is closed (a dropped connection being reopened, a
+        // reboot).
+        let mut comp = Some(comp);
         // One stream of what the ground stations send, whichever sent it.
         let (from_gcs, mut gcs_rx) = mpsc::channel(512);
         for mut t in gcs {
@@ -363,7 +399,7 @@ impl Mock {
         let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
         loop {
             tokio::select! {
-                f = comp.rx.recv() => match f {
+                f = companion_frame(&mut comp) => match f {
                     Some(f) => match self.fault_gate() {
                         Gate::Drop => {}
                         Gate::Now => self.on_frame(&f, Port::Companion),
@@ -371,15 +407,75 @@ impl Mock {
                     },
                     None => return,
                 },
-                Some(f) = gcs_rx.recv() => self.on_frame(&f, Port::Gcs),
+                Some(f) = gcs_rx.recv() => if self.booting_until.is_none() {
+                    self.on_frame(&f, Port::Gcs);
+                },
                 c = ctl.recv() => match c {
                     Some(Control::Shutdown) | None => return,
+                    Some(Control::DropCompanion) => {
+                        tracing::info!("mock: the companion's connection drops");
+                        self.close_companion(&mut comp);
+                        comp = self.open_companion().await;
+                    }
+                    Some(Control::Reboot(secs)) => {
+                        tracing::info!("mock: rebooting ({secs:.1} s)");
+                        self.close_companion(&mut comp);
+                        self.booting_until = Some(self.now() + secs);
+                    }
                     Some(c) => self.on_control(c),
                 },
                 _ = heartbeat.tick() => self.send_heartbeat(),
-                _ = physics.tick() => self.step(),
+                _ = physics.tick() => {
+                    if self.booting_until.is_some_and(|t| self.now() >= t) {
+                        self.booted();
+                        comp = self.open_companion().await;
+                    }
+                    self.step();
+                }
             }
         }
+    }
+
+    /// Closes the companion's port: every connection on it ends when its transport goes, and
+    /// what was in flight on it (held back by latency) is lost with it.
+    fn close_companion(&mut self, comp: &mut Option<transport::Transport>) {
+        self.to_companion = None;
+        self.delayed.clear();
+        *comp = None;
+    }
+
+    /// Opens the companion's port again. The old listener closes as its task ends, a moment
+    /// after [`Self::close_companion`]: binding is retried for up to 2 s.
+    async fn open_companion(&mut self) -> Option<transport::Transport> {
+        let mut last = None;
+        for _ in 0..40 {
+            match transport::open(&self.cfg.companion).await {
+                Ok(t) => {
+                    self.to_companion = Some(t.tx.clone());
+                    return Some(t);
+                }
+                Err(e) => last = Some(e),
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        if let Some(e) = last {
+            tracing::warn!("mock: the companion's port stays closed: {e}");
+        }
+        None
+    }
+
+    /// Back from a reboot: what a boot resets.
+    fn booted(&mut self) {
+        self.booting_until = None;
+        self.booted_at = self.now();
+        self.seq = 0;
+        self.streams.clear();
+        self.last_command = None;
+        self.last_heartbeat_mode = None;
+        let hold = self.flavour().hold_mode();
+        self.mode = hold;
+        self.target = Some((self.vehicle.pos, self.vehicle.yaw));
+        tracing::info!("mock: booted in {}", self.flavour().mode_name(hold));
     }
 
     fn on_control(&mut self, c: Control) {
@@ -391,12 +487,15 @@ impl Mock {
             Control::Battery(p) => self.battery = p.clamp(0.0, 100.0),
             Control::GpsGlitch(offset, secs) => self.glitch = Some((offset, self.now() + secs)),
             Control::ResetStreams => self.streams.clear(),
-            Control::Shutdown => {}
+            Control::DropCompanion | Control::Reboot(_) | Control::Shutdown => {}
         }
     }
 
-    /// Sends one of the autopilot's own messages to both links.
+    /// Sends one of the autopilot's own messages to both links (nothing while it reboots).
     fn send(&mut self, msg: &MavMessage) {
+        if self.booting_until.is_some() {
+            return;
+        }
         let h = MavHeader {
             system_id: u32::from(self.cfg.system_id),
             component_id: AUTOPILOT_COMPONENT,
@@ -824,7 +923,7 @@ impl Mock {
 
     fn telemetry(&self, id: u32, now: f64) -> Option<MavMessage> {
         let v = &self.vehicle;
-        let boot_ms = (now * 1e3) as u32;
+        let boot_ms = ((now - self.booted_at) * 1e3) as u32;
         let est = v.pos + self.glitch.map_or(Vector3::zeros(), |g| g.0);
         Some(match id {
             apm::ATTITUDE_DATA::ID => MavMessage::ATTITUDE(apm::ATTITUDE_DATA {

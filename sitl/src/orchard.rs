@@ -629,14 +629,22 @@ fn edge_dropouts(depth: &mut [u16], w: usize, h: usize, seed: u64) {
     }
 }
 
+/// Rays [`outside_silhouette`] casts at most: a frame's worth. A fruit beside the lens
+/// projects to a box thousands of pixels wide (its nearest depth near zero), and counting
+/// every pixel of it took a camera thread minutes.
+const OUTSIDE_RAYS: usize = 1 << 18;
+
 /// Pixels of fruit `i`'s unoccluded silhouette that fall outside the image: the image edge
 /// hides them as a leaf would. Rays through the pixel grid extended past the image, cast at
-/// the fruit alone, over its bounding sphere's projection.
+/// the fruit alone, over its bounding sphere's projection; past `max_rays` pixels in that box,
+/// every `s`-th pixel each way is cast and counts for `s * s` (an estimate where the exact
+/// count would cost more than the frame).
 fn outside_silhouette(
     scene: &Scene,
     k: &Intrinsics,
     cam_to_world: &Isometry3<f64>,
     i: usize,
+    max_rays: usize,
 ) -> usize {
     let Some(ob) = scene
         .objects
@@ -660,6 +668,8 @@ fn outside_silhouette(
     if u0 >= 0.0 && v0 >= 0.0 && u1 <= w && v1 <= h {
         return 0;
     }
+    let area = (u1 - u0) * (v1 - v0);
+    let step = (area / max_rays.max(1) as f64).sqrt().ceil().max(1.0);
     let outside = |u: f64, v: f64| !(0.0..w).contains(&u) || !(0.0..h).contains(&v);
     let hits = |u: f64, v: f64| {
         let d = (cam_to_world.rotation
@@ -667,10 +677,12 @@ fn outside_silhouette(
         .normalize();
         hit_object(ob, &scene.fruits, &o, &d).is_some()
     };
-    (v0 as i64..v1 as i64)
-        .flat_map(|v| (u0 as i64..u1 as i64).map(move |u| (u as f64, v as f64)))
+    let (nu, nv) = (((u1 - u0) / step).ceil(), ((v1 - v0) / step).ceil());
+    let cast = (0..nv as i64)
+        .flat_map(|j| (0..nu as i64).map(move |i| (u0 + i as f64 * step, v0 + j as f64 * step)))
         .filter(|&(u, v)| outside(u, v) && hits(u, v))
-        .count()
+        .count();
+    cast * (step * step) as usize
 }
 
 fn truth(
@@ -689,8 +701,6 @@ fn truth(
         .filter(|f| !scene.is_harvested(f.id))
         .filter_map(|f| {
             let tag = f.id as u16 + 1;
-            let unoccluded = alone.iter().filter(|&&a| a == tag).count();
-            let unoccluded = unoccluded + outside_silhouette(scene, k, cam_to_world, f.id);
             let mut n = 0;
             let (mut x1, mut y1, mut x2, mut y2) = (u32::MAX, u32::MAX, 0, 0);
             for (i, _) in ids.iter().enumerate().filter(|(_, &id)| id == tag) {
@@ -702,8 +712,10 @@ fn truth(
                 y2 = y2.max(y);
             }
             if n == 0 {
-                return None;
+                return None; // Not in the image: no truth to give, nothing to count.
             }
+            let unoccluded = alone.iter().filter(|&&a| a == tag).count()
+                + outside_silhouette(scene, k, cam_to_world, f.id, OUTSIDE_RAYS);
             let c = world_to_cam * f.center;
             let r = world_to_cam.rotation.to_rotation_matrix() * f.rot;
             let m = r.matrix();

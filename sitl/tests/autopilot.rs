@@ -383,3 +383,84 @@ async fn every_tcp_client_is_served() {
     })
     .await;
 }
+
+/// ATTITUDE's `time_boot_ms`, from the mock.
+fn attitude_ms(h: &MavHeader, m: &MavMessage) -> Option<u32> {
+    match m {
+        MavMessage::ATTITUDE(a) if h.component_id == 1 => Some(a.time_boot_ms),
+        _ => None,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rebooted_autopilot_is_silent_then_back_as_after_a_boot() {
+    let (mock, port) = mock(Flavour::ArduPilot).await;
+    let mut t = client(port).await;
+    let attitude_id = <apm::ATTITUDE_DATA as mavlink::MessageData>::ID as f32;
+    let ask = command(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, attitude_id, 100_000.0);
+    send(&t, &ask).await;
+    // Up long enough that a clock started afresh is told apart.
+    let before = recv(&mut t, 5.0, |h, m| {
+        attitude_ms(h, m).filter(|&ms| ms > 2_500)
+    })
+    .await;
+    let at = Instant::now();
+    mock.reboot(1.5);
+    sleep(Duration::from_millis(100)).await;
+    // Silent: its port closed, nothing sent (what was queued before is drained first).
+    let heard = collect(&mut t, 1.0, |h, _| (h.component_id == 1).then_some(())).await;
+    assert!(heard.is_empty(), "{} frames while rebooting", heard.len());
+    // Back (the client reconnects by itself): the pilot's mode, sequence numbers afresh.
+    let (mode, seq) = recv(&mut t, 3.0, |h, m| match m {
+        MavMessage::HEARTBEAT(hb) if h.component_id == 1 => Some((hb.custom_mode, h.sequence)),
+        _ => None,
+    })
+    .await;
+    assert_eq!(mode, Flavour::ArduPilot.hold_mode());
+    assert!(seq < 10, "sequence {seq} after a boot");
+    // No telemetry until asked again; then its clock counts from the boot.
+    let unasked = collect(&mut t, 1.2, attitude_ms).await;
+    assert!(unasked.is_empty(), "ATTITUDE before it was asked for");
+    send(&t, &ask).await;
+    let after = recv(&mut t, 2.0, attitude_ms).await;
+    // A clock that ran on would read `before` plus the time since (give or take a frame's
+    // age); this one went back by the 2.5 s it had been up and more.
+    let ran_on = u128::from(before) + at.elapsed().as_millis();
+    assert!(
+        u128::from(after) + 2_000 < ran_on,
+        "{after} ms after the boot; {ran_on} ms had it run on"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dropped_companion_connection_closes_and_a_new_one_is_served_at_once() {
+    use tokio::io::AsyncReadExt;
+    let (mock, port) = mock(Flavour::ArduPilot).await;
+    let mut conn = tokio::net::TcpStream::connect(("127.0.0.1", port))
+        .await
+        .unwrap();
+    let mut buf = [0u8; 512];
+    assert!(conn.read(&mut buf).await.unwrap() > 0, "no heartbeat");
+    mock.drop_companion();
+    // The mock closes it: the reads end (after what was in flight).
+    timeout(Duration::from_secs(2), async {
+        while conn.read(&mut buf).await.is_ok_and(|n| n > 0) {}
+    })
+    .await
+    .expect("the connection was not closed");
+    // The port takes a new connection within a moment and serves it.
+    let mut again = None;
+    for _ in 0..40 {
+        if let Ok(c) = tokio::net::TcpStream::connect(("127.0.0.1", port)).await {
+            again = Some(c);
+            break;
+        }
+        sleep(Duration::from_millis(50)).await;
+    }
+    let mut again = again.expect("the port did not open again");
+    let n = timeout(Duration::from_secs(2), again.read(&mut buf))
+        .await
+        .expect("nothing on the new connection")
+        .unwrap();
+    assert!(n > 0);
+}

@@ -73,6 +73,10 @@ fn row(fault: Option<Fault>, conditions: Conditions, e: &Expect) -> Flight {
         if kind.stops_setpoints() {
             assert_eq!(r.setpoints_after, 0, "setpoints after the fault");
         }
+        assert!(
+            r.telemetry_back,
+            "the companion's telemetry did not come back after the fault"
+        );
         let (result, why) = r.restart.clone().expect("the next start was answered");
         assert_eq!(result, e.restart.0, "the next start: {why}");
         assert!(why.contains(e.restart.1), "the next start: {why}");
@@ -179,6 +183,60 @@ fn a_link_cut_mid_harvest_stows_the_arms_and_the_ground_station_hears_the_end() 
         },
     );
     stowed_in_time(&f);
+    done(f);
+}
+
+#[test]
+fn a_tcp_drop_mid_harvest_reconnects_and_the_mission_goes_on() {
+    let f = strike(
+        Fault::TcpDrop,
+        &Expect {
+            final_ack: "MAV_RESULT_ACCEPTED",
+            end: "Completed",
+            said: "completed",
+            restart: ALLOWED,
+        },
+    );
+    // The link was back (0.5 s to reconnect) before its 3 s timeout: nothing to stop for,
+    // the harvest under way not aborted.
+    assert!(
+        !f.summary
+            .ground_texts
+            .iter()
+            .any(|t| t.contains("link to the autopilot lost") || t.contains("aborted")),
+        "{:#?}",
+        f.summary.ground_texts
+    );
+    assert!(f.summary.fruits_harvested >= 1);
+    done(f);
+}
+
+#[test]
+fn an_autopilot_reboot_mid_harvest_stows_the_arms_and_telemetry_is_asked_for_again() {
+    let f = strike(
+        Fault::AutopilotReboot,
+        &Expect {
+            final_ack: "MAV_RESULT_FAILED",
+            end: "Failed",
+            said: "link to the autopilot lost",
+            restart: ALLOWED,
+        },
+    );
+    // The rebooted autopilot sends no telemetry until asked: `row` checks that it came back
+    // (the companion asked again) before the next start. Its clock went back with it, and
+    // the operator was told that it rebooted (before the next start's answer, or with it).
+    stowed_in_time(&f);
+    let r = f.summary.fault.as_ref().unwrap();
+    let heard: Vec<&String> = f
+        .summary
+        .ground_texts
+        .iter()
+        .chain(r.restart.iter().map(|(_, why)| why))
+        .collect();
+    assert!(
+        heard.iter().any(|t| t.contains("autopilot rebooted")),
+        "{heard:#?}"
+    );
     done(f);
 }
 

@@ -88,6 +88,12 @@ pub enum Fault {
     LowBattery,
     /// Nothing gets through the companion's link to the autopilot for [`LINK_CUT_S`].
     LinkCut,
+    /// The companion's TCP connection to the autopilot drops (the network, a router
+    /// restarting); the autopilot takes a new one at once.
+    TcpDrop,
+    /// The autopilot reboots: silent, its port closed, for [`REBOOT_S`]; back as after a boot
+    /// (no telemetry until asked, the pilot's mode).
+    AutopilotReboot,
     /// The autopilot's position estimate jumps [`GLITCH_M`] sideways for [`GLITCH_S`] (a GPS
     /// glitch): to the companion the vehicle drifted out of its hover tolerance.
     GpsGlitch,
@@ -114,7 +120,11 @@ impl Fault {
         match self {
             Fault::Abort => 0.0,
             Fault::Takeover | Fault::LowBattery | Fault::GpsGlitch => TELEMETRY_DELAY_S,
-            Fault::LinkCut => v.config.link.heartbeat_timeout_s + LINK_TICK_S,
+            Fault::LinkCut | Fault::AutopilotReboot => {
+                v.config.link.heartbeat_timeout_s + LINK_TICK_S
+            }
+            // Nothing to know: the link is back before it times out.
+            Fault::TcpDrop => 0.0,
             Fault::ServoSilent | Fault::ServoGarbled | Fault::ServoStall => {
                 LONGEST_PHASE_S + seq.settle_s
             }
@@ -123,11 +133,11 @@ impl Fault {
     }
 
     /// Seconds into the first harvest at which it strikes: [`FAULT_DELAY_S`], the arms out;
-    /// a link cut at the harvest's start, so that the companion, which learns of it after the
-    /// 3 s timeout, finds the arms out as for the others.
+    /// a link cut or a reboot at the harvest's start, so that the companion, which learns of
+    /// it after the 3 s timeout, finds the arms out as for the others.
     pub fn strikes_after_s(self) -> f64 {
         match self {
-            Fault::LinkCut => 0.0,
+            Fault::LinkCut | Fault::AutopilotReboot => 0.0,
             _ => FAULT_DELAY_S,
         }
     }
@@ -137,15 +147,23 @@ impl Fault {
     pub fn stops_setpoints(self) -> bool {
         matches!(
             self,
-            Fault::Abort | Fault::Takeover | Fault::LowBattery | Fault::LinkCut
+            Fault::Abort
+                | Fault::Takeover
+                | Fault::LowBattery
+                | Fault::LinkCut
+                | Fault::AutopilotReboot
         )
     }
 
     /// After it the arms must stow and then stand still to the end: every fault but a
-    /// glitch (it ends the harvest, not the mission: the arms go out again) and the camera's
-    /// (they show at the next look, with the arms home from the harvest under way).
+    /// glitch (it ends the harvest, not the mission: the arms go out again), the camera's
+    /// (they show at the next look, with the arms home from the harvest under way) and a TCP
+    /// drop (the link is back before it times out: the mission goes on).
     pub fn arms_stay_stowed(self) -> bool {
-        !matches!(self, Fault::GpsGlitch | Fault::CameraStop | Fault::NoDepth)
+        !matches!(
+            self,
+            Fault::GpsGlitch | Fault::CameraStop | Fault::NoDepth | Fault::TcpDrop
+        )
     }
 }
 
@@ -169,6 +187,9 @@ pub const LOST_ACK: &str = "none (lost on the link)";
 const LOST_ACK_S: f64 = 10.0;
 /// How long a [`Fault::LinkCut`] lasts (s).
 pub const LINK_CUT_S: f64 = 5.0;
+/// How long a [`Fault::AutopilotReboot`] keeps the autopilot silent (s): a flight controller
+/// on an H7 boots in a few seconds.
+pub const REBOOT_S: f64 = 5.0;
 /// How far a [`Fault::GpsGlitch`] moves the position estimate (m, east), and for how long (s).
 pub const GLITCH_M: f64 = 0.3;
 /// See [`GLITCH_M`].
@@ -198,6 +219,9 @@ pub struct FaultReport {
     /// Setpoints the autopilot received from 0.5 s after the companion could know of the
     /// fault ([`Fault::known_after_s`]) to the end.
     pub setpoints_after: u64,
+    /// Before the next start: the companion's link up and its attitude stream at rate
+    /// (within 15 s of the mission's end).
+    pub telemetry_back: bool,
     /// The answer to a start the ground station sent once the mission had ended: the
     /// COMMAND_ACK result (`MAV_RESULT_IN_PROGRESS` when a mission started; it is aborted at
     /// once) and the companion's STATUSTEXTs meanwhile, joined by ` | ` (a refusal's reason).
@@ -432,15 +456,14 @@ pub async fn run(
     let link = companion.link.clone();
     // Attitude at 50 Hz (40 Hz counts), less what a lossy link drops.
     let attitude_hz = 40.0 * (1.0 - cfg.conditions.loss);
-    crate::flight::until("the companion's telemetry", 15.0, || {
-        link.status().link_up
-            && link
-                .status()
-                .rates_hz
+    let telemetry = || {
+        let s = link.status();
+        s.link_up
+            && s.rates_hz
                 .iter()
                 .any(|(n, hz)| *n == "ATTITUDE" && *hz >= attitude_hz)
-    })
-    .await?;
+    };
+    crate::flight::until("the companion's telemetry", 15.0, telemetry).await?;
     say("ground station: companion seen through the autopilot; sending MAV_CMD_USER_1 (mission 1)");
     let header = MavHeader {
         system_id: u32::from(GCS_SYSTEM_ID),
@@ -511,6 +534,8 @@ pub async fn run(
                         });
                         cut_until = Some(el + LINK_CUT_S);
                     }
+                    Fault::TcpDrop => sim.mock.drop_companion(),
+                    Fault::AutopilotReboot => sim.mock.reboot(REBOOT_S),
                     Fault::GpsGlitch => {
                         sim.mock
                             .gps_glitch(nalgebra::Vector3::new(0.0, GLITCH_M, 0.0), GLITCH_S);
@@ -542,6 +567,7 @@ pub async fn run(
                     abort_ack: None,
                     time_to_stowed_s: None,
                     setpoints_after: 0,
+                    telemetry_back: false,
                     restart: None,
                     restart_ended_s: None,
                 });
@@ -661,8 +687,15 @@ pub async fn run(
         f.setpoints_after = now.saturating_sub(setpoints_at_fault.unwrap_or(now));
     }
     // After a fault, the next start: refused while the fault stands (a servo, the camera,
-    // the battery), allowed otherwise; one that starts is aborted at once.
+    // the battery), allowed otherwise; one that starts is aborted at once. It is sent once
+    // the companion has its telemetry again, or after 15 s without.
     if let Some(f) = fault.as_mut() {
+        f.telemetry_back = crate::flight::until("telemetry", 15.0, telemetry)
+            .await
+            .is_ok();
+        if !f.telemetry_back {
+            say("warning: the companion's telemetry did not come back within 15 s");
+        }
         let again = command(MavCmd::MAV_CMD_USER_1, 1.0, 0.0, 0);
         gcs.send_to(&encode(header, &again), mock_addr).await?;
         let answer = ground_answer(&gcs, &mut texts, MavCmd::MAV_CMD_USER_1, 10.0)

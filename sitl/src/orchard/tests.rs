@@ -121,6 +121,53 @@ fn the_image_edge_hides_part_of_a_fruit_as_a_leaf_would() {
     assert_eq!(t.bbox_px[0], 0);
 }
 
+/// The lone fruit's bounding radius and the camera that sees its centre at `at` (camera
+/// frame, m).
+fn camera_putting_the_fruit_at(s: &Scene, at: Vector3<f64>) -> (f64, Isometry3<f64>) {
+    let ob = s
+        .objects
+        .iter()
+        .find(|o| matches!(o.shape, Shape::Fruit(0)))
+        .unwrap();
+    let p = ob.center - at;
+    (ob.radius, camera_pose([p.x, p.y, p.z], [0.0; 3]))
+}
+
+#[test]
+fn a_fruit_beside_the_lens_costs_a_frame_not_minutes() {
+    // Its nearest depth 1 mm: the silhouette's box is some 37 000 pixels wide. Counted pixel
+    // by pixel this held the SITL camera for up to 70 s (the companion's "no fresh frame").
+    let mut s = Scene::generate(1, 1);
+    s.objects.retain(|o| matches!(o.shape, Shape::Fruit(_)));
+    let r = camera_putting_the_fruit_at(&s, Vector3::zeros()).0;
+    // Out of view beside the camera: no truth for it at all.
+    let (_, aside) = camera_putting_the_fruit_at(&s, Vector3::new(0.5, 0.0, r + 0.001));
+    assert!(render(&s, &k(), &aside).truth.is_empty());
+    // Filling most of the view from 1 mm: in the truth, most of it off the image.
+    let (_, close) = camera_putting_the_fruit_at(&s, Vector3::new(0.5 * r, 0.0, r + 0.001));
+    let f = render(&s, &k(), &close);
+    let t = &f.truth[0];
+    assert!(
+        t.visible_fraction > 0.0 && t.visible_fraction < 0.2,
+        "{}",
+        t.visible_fraction
+    );
+}
+
+#[test]
+fn the_sampled_count_off_the_image_matches_the_exact_one() {
+    let mut s = Scene::generate(1, 1);
+    s.objects.retain(|o| matches!(o.shape, Shape::Fruit(_)));
+    let c = s.fruits[0].center;
+    let tx = c.x + k().cx * c.z / k().fx;
+    let pose = camera_pose([tx, 0.0, 0.0], [0.0; 3]);
+    let exact = outside_silhouette(&s, &k(), &pose, 0, usize::MAX);
+    let sampled = outside_silhouette(&s, &k(), &pose, 0, 500);
+    assert!(exact > 500, "{exact}");
+    let err = (sampled as f64 - exact as f64).abs() / exact as f64;
+    assert!(err < 0.05, "sampled {sampled} vs exact {exact}");
+}
+
 #[test]
 fn leaves_occlude_fruit_and_depth_noise_grows_with_distance() {
     let s = Scene::generate(9, 6);

@@ -203,6 +203,9 @@ pub struct Core {
     status: Status,
     safety: Safety,
     boot_clock: BootClock,
+    /// When the operator was last told of an autopilot reboot: once per [`REBOOT_NOTICE_S`],
+    /// however often a clock that lies says so.
+    reboot_told: Option<Timestamp>,
     heartbeat: heartbeat::HeartbeatState,
     streams: streams::StreamState,
     commands: commands::CommandQueue,
@@ -216,6 +219,9 @@ pub struct Core {
     unheard: std::collections::VecDeque<(apm::MavSeverity, String)>,
     out: Vec<Output>,
 }
+
+/// Autopilot reboots are told at most once in this long (s).
+const REBOOT_NOTICE_S: f64 = 10.0;
 
 /// STATUSTEXTs kept while the link is lost, to say again when it is back: a mission's end
 /// takes a few (the stop, the sequence's outcome, the summary); older ones are dropped.
@@ -245,6 +251,7 @@ impl Core {
             },
             safety: Safety::default(),
             boot_clock: BootClock::new(10.0),
+            reboot_told: None,
             commands: commands::CommandQueue::default(),
             params: param_server::ParamServer::new(params),
             gcs: gcs::GcsState::new(operator),
@@ -400,9 +407,24 @@ impl Core {
     }
 
     /// The companion time of an autopilot timestamp; the arrival feeds the boot-clock map.
+    /// A clock that went back means the autopilot rebooted: the operator is told, since a
+    /// reboot resets what the companion had set up there (streams, mode) and looks from here
+    /// like any link loss.
     fn stamp(&mut self, time_boot_ms: u32, now: Timestamp) -> Timestamp {
         let boot = f64::from(time_boot_ms) * 1e-3;
+        let resets = self.boot_clock.resets();
         self.boot_clock.observe(boot, now.as_secs_f64());
+        let told_lately = self
+            .reboot_told
+            .is_some_and(|t| now.secs_since(t) < REBOOT_NOTICE_S);
+        if self.boot_clock.resets() > resets && !told_lately {
+            self.reboot_told = Some(now);
+            tracing::warn!("the autopilot's boot clock went back to {boot:.1} s: it rebooted");
+            self.status_text(
+                apm::MavSeverity::MAV_SEVERITY_WARNING,
+                &format!("AvoHarvest: autopilot rebooted (up {boot:.1} s)"),
+            );
+        }
         self.boot_clock.local_time(boot).unwrap_or(now)
     }
 

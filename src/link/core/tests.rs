@@ -683,3 +683,40 @@ fn telemetry_becomes_samples_on_the_companion_clock() {
     assert_eq!(s.t, b.now);
     assert!((s.q.euler_angles().2 - 0.5).abs() < 1e-6);
 }
+
+#[test]
+fn an_autopilot_clock_that_goes_back_is_told_as_a_reboot() {
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.connect();
+    let attitude = |ms| {
+        MavMessage::ATTITUDE(apm::ATTITUDE_DATA {
+            time_boot_ms: ms,
+            ..Default::default()
+        })
+    };
+    // Reordered by a few milliseconds is not a reboot.
+    b.autopilot_sends(&attitude(100_000));
+    b.autopilot_sends(&attitude(99_990));
+    assert!(
+        !b.texts().iter().any(|t| t.contains("rebooted")),
+        "{:?}",
+        b.texts()
+    );
+    b.autopilot_sends(&attitude(1_500));
+    let told = |b: &Bench| -> Vec<String> {
+        b.texts()
+            .into_iter()
+            .filter(|t| t.contains("rebooted"))
+            .collect()
+    };
+    assert_eq!(told(&b), ["AvoHarvest: autopilot rebooted (up 1.5 s)"]);
+    // A clock that keeps jumping (a lying stream) is told once per 10 s, not per message.
+    for ms in [90_000, 1_000, 90_000, 1_000] {
+        b.autopilot_sends(&attitude(ms));
+    }
+    assert_eq!(told(&b).len(), 1);
+    b.run(10.0, true);
+    b.autopilot_sends(&attitude(90_000));
+    b.autopilot_sends(&attitude(500));
+    assert_eq!(told(&b).len(), 2);
+}
