@@ -53,22 +53,26 @@ fn row(fault: Option<Fault>, conditions: Conditions, e: &Expect) -> Flight {
         assert_eq!(s.final_ack, e.final_ack);
     }
     assert!(s.mission_end.starts_with(e.end), "{}", s.mission_end);
+    assert_eq!(s.safety_violations, 0, "{:?}", s.violations);
+    // The companion's own log of its link: readable to the end, the mission's end in it.
+    let logged_end = (!conditions.full_disk).then(|| {
+        let log = summarise_file(&f.dir.join("companion.tlog")).expect("the tlog reads");
+        assert_eq!(log.bytes_skipped, 0, "unreadable stretches in the tlog");
+        log.mission_end
+            .expect("the tlog lacks the mission's end")
+            .how
+    });
+    // Over a lossy link a STATUSTEXT is lost like any frame (the summary is two frames, and
+    // losing the first leaves its tail: 1 time in 5 at 20 % loss); the companion must still
+    // have said it, which its own log of what it sent shows.
+    let heard = s.ground_texts.iter().any(|t| t.contains(e.said));
+    let lost = conditions.loss > 0.0 && logged_end.as_ref().is_some_and(|h| h.contains(e.said));
     assert!(
-        s.ground_texts.iter().any(|t| t.contains(e.said)),
+        heard || lost,
         "no STATUSTEXT with '{}': {:#?}",
         e.said,
         s.ground_texts
     );
-    assert_eq!(s.safety_violations, 0, "{:?}", s.violations);
-    // The companion's own log of its link: readable to the end, the mission's end in it.
-    if !conditions.full_disk {
-        let log = summarise_file(&f.dir.join("companion.tlog")).expect("the tlog reads");
-        assert_eq!(log.bytes_skipped, 0, "unreadable stretches in the tlog");
-        assert!(
-            log.mission_end.is_some(),
-            "the tlog lacks the mission's end"
-        );
-    }
     if let (Some(kind), Some(r)) = (fault, &s.fault) {
         if kind.stops_setpoints() {
             assert_eq!(r.setpoints_after, 0, "setpoints after the fault");
