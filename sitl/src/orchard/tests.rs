@@ -56,8 +56,7 @@ fn same_seed_same_frame() {
 
 #[test]
 fn a_lone_fruit_renders_where_and_how_far_it_is() {
-    let mut s = Scene::generate(1, 1);
-    s.objects.retain(|o| matches!(o.shape, Shape::Fruit(_)));
+    let s = lone_fruit();
     let f = render(&s, &k(), &Isometry3::identity());
     let t = &f.truth[0];
     assert!((t.visible_fraction - 1.0).abs() < 1e-9);
@@ -104,14 +103,24 @@ fn a_harvested_fruit_is_not_rendered() {
     assert!(drawn(&after, 1) >= drawn(&before, 1));
 }
 
-#[test]
-fn the_image_edge_hides_part_of_a_fruit_as_a_leaf_would() {
+/// A scene of one fruit and nothing else.
+fn lone_fruit() -> Scene {
     let mut s = Scene::generate(1, 1);
     s.objects.retain(|o| matches!(o.shape, Shape::Fruit(_)));
+    s
+}
+
+/// The camera moved right until the first fruit's centre projects onto the left image edge.
+fn on_the_left_edge(s: &Scene) -> Isometry3<f64> {
     let c = s.fruits[0].center;
-    // Camera moved right until the fruit's centre projects onto the left image edge.
     let tx = c.x + k().cx * c.z / k().fx;
-    let f = render(&s, &k(), &camera_pose([tx, 0.0, 0.0], [0.0; 3]));
+    camera_pose([tx, 0.0, 0.0], [0.0; 3])
+}
+
+#[test]
+fn the_image_edge_hides_part_of_a_fruit_as_a_leaf_would() {
+    let s = lone_fruit();
+    let f = render(&s, &k(), &on_the_left_edge(&s));
     let t = &f.truth[0];
     assert!(
         (0.35..0.65).contains(&t.visible_fraction),
@@ -137,8 +146,7 @@ fn camera_putting_the_fruit_at(s: &Scene, at: Vector3<f64>) -> (f64, Isometry3<f
 fn a_fruit_beside_the_lens_costs_a_frame_not_minutes() {
     // Its nearest depth 1 mm: the silhouette's box is some 37 000 pixels wide. Counted pixel
     // by pixel this held the SITL camera for up to 70 s (the companion's "no fresh frame").
-    let mut s = Scene::generate(1, 1);
-    s.objects.retain(|o| matches!(o.shape, Shape::Fruit(_)));
+    let s = lone_fruit();
     let r = camera_putting_the_fruit_at(&s, Vector3::zeros()).0;
     // Out of view beside the camera: no truth for it at all.
     let (_, aside) = camera_putting_the_fruit_at(&s, Vector3::new(0.5, 0.0, r + 0.001));
@@ -156,11 +164,8 @@ fn a_fruit_beside_the_lens_costs_a_frame_not_minutes() {
 
 #[test]
 fn the_sampled_count_off_the_image_matches_the_exact_one() {
-    let mut s = Scene::generate(1, 1);
-    s.objects.retain(|o| matches!(o.shape, Shape::Fruit(_)));
-    let c = s.fruits[0].center;
-    let tx = c.x + k().cx * c.z / k().fx;
-    let pose = camera_pose([tx, 0.0, 0.0], [0.0; 3]);
+    let s = lone_fruit();
+    let pose = on_the_left_edge(&s);
     let exact = outside_silhouette(&s, &k(), &pose, 0, usize::MAX);
     let sampled = outside_silhouette(&s, &k(), &pose, 0, 500);
     assert!(exact > 500, "{exact}");
@@ -230,8 +235,7 @@ fn a_styled_look_is_deterministic_and_differs_from_classic() {
 
 #[test]
 fn a_shadowed_point_is_darker_than_the_same_point_lit() {
-    let mut s = Scene::generate(1, 1);
-    s.objects.retain(|o| matches!(o.shape, Shape::Fruit(_)));
+    let mut s = lone_fruit();
     let f = s.fruits[0].clone();
     // A broad level leaf 12 cm above the fruit: seen edge on, it hides nothing from the
     // camera, but it shades the fruit from the overhead sun.
