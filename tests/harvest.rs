@@ -89,6 +89,11 @@ struct Arms {
     /// What each correction answers, in order (the fruit where it was planned when none is
     /// left).
     corrections: VecDeque<Correction>,
+    /// This many corrections asked for are refused first (the fruit out of reach from where
+    /// the vehicle is).
+    refuse: usize,
+    /// The operator aborts at this time (s).
+    abort_at_s: Option<f64>,
 }
 
 impl Arms {
@@ -107,6 +112,8 @@ impl Arms {
             lost: 0..0,
             reads: 0,
             corrections: VecDeque::new(),
+            refuse: 0,
+            abort_at_s: None,
         }
     }
 
@@ -162,7 +169,9 @@ fn run_with(
         }
         let now = t0.offset_secs(t);
         let mut todo: VecDeque<Action> = seq.tick(now).into();
-        if !aborted && abort_at_step.is_some_and(|n| seq.log().len() > n) {
+        let abort_now = abort_at_step.is_some_and(|n| seq.log().len() > n)
+            || arms.abort_at_s.is_some_and(|a| t >= a);
+        if !aborted && abort_now {
             aborted = true;
             todo.extend(seq.abort("test abort", now));
         }
@@ -234,6 +243,10 @@ fn run_with(
                         arms.dur[i] = 0.0;
                     }
                     None
+                }
+                Action::Correct { .. } if arms.refuse > 0 => {
+                    arms.refuse -= 1;
+                    Some(Feedback::Refused("out of reach from here".into()))
                 }
                 Action::Correct { arm, .. } => Some(Feedback::Corrected(Box::new(
                     arms.corrections
@@ -495,12 +508,77 @@ fn wherever_an_abort_strikes_the_arms_are_home_within_the_stow_bound() {
     assert!(fixer_home, "{:?}", full.steps);
 }
 
+/// The times of the plan's first move as the sequence runs it: the gripper's approach, on
+/// one grid with the fixer's when the schedule starts both together.
+fn first_move_times(plan: &BimanualPlan) -> Vec<f64> {
+    let times = |arm| {
+        plan.arm(arm)
+            .phase(Phase::Approach)
+            .unwrap()
+            .points
+            .iter()
+            .map(|p| p.0)
+            .collect::<Vec<_>>()
+    };
+    let mut t = times(ArmId::Gripper);
+    if plan.schedule[1].start_s == plan.schedule[0].start_s {
+        t.extend(times(ArmId::Fixer));
+    }
+    t.sort_by(f64::total_cmp);
+    t.dedup();
+    t
+}
+
+#[test]
+fn the_approaches_run_together_on_one_grid_and_every_waypoint_waits_for_both_arms() {
+    let m = model();
+    let s = &m.plan.schedule;
+    assert_eq!(
+        (s[0].arm, s[0].phase, s[1].arm, s[1].phase),
+        (
+            ArmId::Gripper,
+            Phase::Approach,
+            ArmId::Fixer,
+            Phase::Approach
+        )
+    );
+    assert_eq!(s[0].start_s, s[1].start_s, "{s:?}");
+    // The gripper's first segment reaches its servos 80 ms late: the fixer's next command
+    // waits for it too, so the two arms stay on the clock the planner checked them on.
+    let mut arms = Arms::new(m.home);
+    arms.late = Some((ArmId::Gripper, 1, 0.08));
+    let r = run(SequenceConfig::default(), arms, None);
+    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
+    let grid = first_move_times(&m.plan);
+    let sent = |arm| -> Vec<f64> {
+        r.actions
+            .iter()
+            .filter_map(|(t, a)| match a {
+                Action::MoveArm { arm: x, .. } if *x == arm => Some(*t),
+                _ => None,
+            })
+            .collect()
+    };
+    let (g, f) = (sent(ArmId::Gripper), sent(ArmId::Fixer));
+    // Both arms get their first command at once, and the second waypoint's commands (both
+    // arms move on) go out together, late by the gripper's delay.
+    assert!((f[0] - g[0]).abs() < 1e-9, "{g:?} {f:?}");
+    assert!((f[1] - g[1]).abs() < 1e-9, "{g:?} {f:?}");
+    assert!(g[1] - g[0] >= grid[1] + 0.06, "{g:?} on {grid:?}");
+}
+
 #[test]
 fn a_stalled_servo_fails_the_step_naming_the_joint_and_the_arms_still_stow() {
     let mut arms = Arms::new(model().home);
-    // The last segment of the fixer's approach ends at half its travel.
+    // The last command of the fixer's approach (on the grid it shares with the gripper's)
+    // ends at half its travel.
     let approach = model().plan.fixer.phase(Phase::Approach).unwrap();
-    arms.stall = Some((ArmId::Fixer, approach.points.len() - 1, 0.5));
+    let grid = first_move_times(&model().plan);
+    let commands = grid
+        .windows(2)
+        .filter(|w| approach.at(w[0]) != approach.at(w[1]))
+        .count();
+    arms.stall = Some((ArmId::Fixer, commands, 0.5));
     let r = run(SequenceConfig::default(), arms, None);
     match &r.outcome {
         Outcome::Failed { why, stowed } => {
@@ -617,6 +695,7 @@ fn a_segment_waits_for_the_arm_to_reach_its_waypoint_when_a_command_went_out_lat
     let r = run(SequenceConfig::default(), arms, None);
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
     assert!(r.arms.cut.is_empty(), "corners cut: {:?}", r.arms.cut);
+    let grid = first_move_times(&m.plan);
     // The second segment went out only once the arm was there (within the 1 deg waypoint
     // tolerance: the last few ms of the late move may still be under way), well after its
     // nominal time.
@@ -635,10 +714,10 @@ fn a_segment_waits_for_the_arm_to_reach_its_waypoint_when_a_command_went_out_lat
         })
         .collect();
     assert!(
-        sent[1] - sent[0] >= first.points[1].0 + 0.06,
+        sent[1] - sent[0] >= grid[1] + 0.06,
         "second segment {:.3} s after the first, its nominal {:.3} s",
         sent[1] - sent[0],
-        first.points[1].0
+        grid[1]
     );
 }
 
@@ -689,6 +768,108 @@ fn read_backs_lost_for_a_while_are_asked_again_and_the_harvest_completes() {
     assert!(r.arms.reads > 25);
 }
 
+fn corrections_asked(r: &Run) -> Vec<f64> {
+    r.actions
+        .iter()
+        .filter(|(_, a)| matches!(a, Action::Correct { .. }))
+        .map(|(t, _)| *t)
+        .collect()
+}
+
+#[test]
+fn a_refused_correction_is_asked_again_and_the_harvest_goes_on_once_one_is_given() {
+    // The fixer's first five corrections find the fruit out of reach (the vehicle wandered
+    // off its hold point); the sixth, half a second later, finds it back.
+    let mut arms = Arms::new(model().home);
+    arms.refuse = 5;
+    let r = run(SequenceConfig::default(), arms, None);
+    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
+    let asked = corrections_asked(&r);
+    assert_eq!(asked.len(), 5 + 2, "{asked:?}");
+    // Every 0.1 s, and the fixer moved in only after the one that was given.
+    for w in asked[..6].windows(2) {
+        assert!((w[1] - w[0] - 0.1).abs() < 0.011, "{asked:?}");
+    }
+    let stage = r.steps.iter().find(|(_, s)| s == "fixer Stage").unwrap().0;
+    assert!(stage >= asked[5] - 1e-9, "{stage} {asked:?}");
+}
+
+#[test]
+fn a_correction_refused_for_the_whole_reach_wait_fails_the_step_and_stows() {
+    let mut arms = Arms::new(model().home);
+    arms.refuse = usize::MAX;
+    let cfg = SequenceConfig::default();
+    let wait = cfg.reach_wait_s;
+    let r = run(cfg, arms, None);
+    match &r.outcome {
+        Outcome::Failed { why, stowed: true } => {
+            assert!(
+                why.starts_with("fixer correction: out of reach from here"),
+                "{why}"
+            );
+            assert!(why.contains("after 3.0 s"), "{why}");
+        }
+        o => panic!("{o:?}"),
+    }
+    let asked = corrections_asked(&r);
+    let span = asked[asked.len() - 1] - asked[0];
+    assert!((wait..wait + 0.11).contains(&span), "{span} s: {asked:?}");
+    // The fixer never moved in: only its approach, then back.
+    assert!(
+        !r.steps.iter().any(|(_, s)| s == "fixer Stage"),
+        "{:?}",
+        r.steps
+    );
+    assert_home(&r);
+}
+
+#[test]
+fn an_abort_during_the_joint_approach_takes_both_arms_back_together() {
+    let full = run(SequenceConfig::default(), Arms::new(model().home), None);
+    // Abort a third into the approach both arms make at once.
+    let t_abort = full
+        .steps
+        .iter()
+        .find(|(_, s)| s == "fixer correction")
+        .unwrap()
+        .0
+        / 3.0;
+    let mut arms = Arms::new(model().home);
+    arms.abort_at_s = Some(t_abort);
+    let r = run(SequenceConfig::default(), arms, None);
+    assert!(
+        matches!(r.outcome, Outcome::Aborted { stowed: true, .. }),
+        "{:?}",
+        r.outcome
+    );
+    assert_home(&r);
+    let back: Vec<&str> = r
+        .steps
+        .iter()
+        .map(|(_, s)| s.as_str())
+        .filter(|s| s.ends_with(" back"))
+        .collect();
+    assert_eq!(back, ["gripper and fixer back"], "{:?}", r.steps);
+    // Both arms had moved, and came back on the commands of one move.
+    let back_t = r
+        .steps
+        .iter()
+        .find(|(_, s)| s.ends_with(" back"))
+        .unwrap()
+        .0;
+    for arm in ArmId::ALL {
+        assert!(
+            r.actions
+                .iter()
+                .any(|(t, a)| *t > back_t
+                    && matches!(a, Action::MoveArm { arm: x, .. } if *x == arm)),
+            "{} not moved back: {:?}",
+            arm.name(),
+            r.steps
+        );
+    }
+}
+
 #[test]
 fn once_the_jaw_holds_the_gripper_aims_below_the_jaw_however_the_vehicle_drifted() {
     use avoharvest::estimate::state::VehiclePose;
@@ -730,4 +911,57 @@ fn once_the_jaw_holds_the_gripper_aims_below_the_jaw_however_the_vehicle_drifted
         assert!((fruit - peduncle - down * 1e3).norm() < 1e-9);
         assert!(((fruit - peduncle).norm() - 100.0).abs() < 1e-9);
     }
+}
+
+#[test]
+fn the_fixer_moves_in_only_where_the_gripper_could_then_reach_the_fruit_from_the_jaw() {
+    use avoharvest::estimate::state::VehiclePose;
+    use avoharvest::harvest::aloft::Target;
+    use nalgebra::Point3;
+    let v = avoharvest::load_validated(None, None).unwrap();
+    let mounting = avoharvest::model::frames::Mounting::new(&v.config.mounting);
+    let planner =
+        Planner::new(&v.robot, &v.workspace, &mounting, PlannerConfig::default()).unwrap();
+    let plan = &model().plan;
+    let planned = VehiclePose {
+        attitude: UnitQuaternion::identity(),
+        ned_m: Vector3::new(0.0, 0.0, -3.0),
+    };
+    let to_ned = |p: &Point3<f64>| mounting.to_ned(&planned, &(p / 1e3));
+    let target = Target {
+        fruit_ned: to_ned(&plan.gripper.staging_mm),
+        peduncle_ned: to_ned(&plan.peduncle_mm),
+    };
+    let standing = [plan.gripper.approach, plan.fixer.approach];
+    let correct = |pose: &VehiclePose| {
+        target.correct(&planner, &mounting, pose, ArmId::Fixer, plan, standing)
+    };
+    assert!(correct(&planned).is_ok());
+    // The vehicle wanders about its hold point: somewhere the jaw could still reach the
+    // peduncle but the gripper could not reach the fruit hanging from it. There the fixer's
+    // correction is refused, naming the gripper.
+    let mut refused = 0;
+    for dir in [Vector3::x(), -Vector3::x(), Vector3::y(), -Vector3::y()] {
+        for mm in (5..=150).step_by(5) {
+            let pose = VehiclePose {
+                ned_m: planned.ned_m + dir * (f64::from(mm) * 1e-3),
+                ..planned
+            };
+            let at = |p: &Point3<f64>| mounting.to_arm(&pose, p) * 1e3;
+            let (fruit, peduncle) = (at(&target.fruit_ned), at(&target.peduncle_ned));
+            let alone = planner.correct(
+                ArmId::Fixer,
+                plan,
+                &fruit,
+                &peduncle,
+                &pose.attitude,
+                standing,
+            );
+            if let (Ok(_), Err(why)) = (alone, correct(&pose)) {
+                assert!(why.starts_with("the gripper could not then reach"), "{why}");
+                refused += 1;
+            }
+        }
+    }
+    assert!(refused > 0);
 }

@@ -126,40 +126,62 @@ fn the_peduncle_is_100_mm_up_against_gravity_when_rolled_and_pitched() {
     assert!((fk(ArmId::Gripper, &plan.gripper.staging) - fruit).norm() < 1.0);
 }
 
-/// Replays the schedule and samples each moving arm so that no joint moves more than 0.1 deg
-/// between samples; the other arm stands where its last phase left it.
+/// Replays the schedule and samples the moving arms so that no joint moves more than 0.1 deg
+/// between samples; an arm that is not moving stands where its last phase left it, and two
+/// steps that start together (one per arm) are sampled together on one clock.
 fn replay(
     plan: &BimanualPlan,
     start: [Joints; 2],
     mut visit: impl FnMut(ArmId, Phase, &Joints, &Joints),
 ) {
     let mut at = start;
-    for step in &plan.schedule {
-        let traj = plan.arm(step.arm).phase(step.phase).unwrap();
-        let i = step.arm as usize;
-        assert_eq!(
-            traj.first(),
-            at[i],
-            "{:?} {:?} starts where the arm is",
-            step.arm,
-            step.phase
-        );
-        for w in traj.points.windows(2) {
-            let biggest = w[0]
-                .1
+    let mut k = 0;
+    while k < plan.schedule.len() {
+        let step = plan.schedule[k];
+        let mut group = vec![step];
+        if let Some(with) = plan.schedule.get(k + 1) {
+            if with.start_s == step.start_s && with.arm != step.arm {
+                group.push(*with);
+            }
+        }
+        k += group.len();
+        let trajs: Vec<(usize, &Trajectory)> = group
+            .iter()
+            .map(|s| (s.arm as usize, plan.arm(s.arm).phase(s.phase).unwrap()))
+            .collect();
+        for (i, traj) in &trajs {
+            assert_eq!(traj.first(), at[*i], "{group:?} starts where the arm is");
+        }
+        let mut times: Vec<f64> = trajs
+            .iter()
+            .flat_map(|(_, t)| t.points.iter().map(|p| p.0))
+            .collect();
+        times.sort_by(f64::total_cmp);
+        times.dedup();
+        for w in times.windows(2) {
+            let biggest = trajs
                 .iter()
-                .zip(w[1].1.iter())
-                .map(|(a, b)| (a - b).abs())
+                .map(|(_, t)| {
+                    let (a, b) = (t.at(w[0]), t.at(w[1]));
+                    a.iter()
+                        .zip(b.iter())
+                        .map(|(x, y)| (x - y).abs())
+                        .fold(0.0, f64::max)
+                })
                 .fold(0.0, f64::max);
             let n = (biggest / 0.1f64.to_radians()).ceil().max(1.0) as usize;
-            for k in 0..=n {
-                let t = w[0].0 + (w[1].0 - w[0].0) * k as f64 / n as f64;
-                at[i] = traj.at(t);
+            for j in 0..=n {
+                let t = w[0] + (w[1] - w[0]) * j as f64 / n as f64;
+                for (i, traj) in &trajs {
+                    at[*i] = traj.at(t);
+                }
                 let (g, f) = (at[0], at[1]);
                 visit(step.arm, step.phase, &g, &f);
             }
         }
-        at[i] = traj.last();
+        for (i, traj) in &trajs {
+            at[*i] = traj.last();
+        }
     }
 }
 
@@ -221,6 +243,7 @@ fn segments(t: &Trajectory) -> impl Iterator<Item = (f64, f64)> + '_ {
 fn joint_speeds_stay_within_the_servo_limit_and_moves_take_the_minimum_time() {
     let cfg = planner().config();
     let v = cfg.joint_speed_deg_s.to_radians();
+    let mut pairs = 0;
     for fruit in fruits() {
         let plan = planner().plan(&fruit, &level(), home()).unwrap();
         for step in &plan.schedule {
@@ -239,11 +262,31 @@ fn joint_speeds_stay_within_the_servo_limit_and_moves_take_the_minimum_time() {
             }
             assert!((step.end_s - step.start_s - traj.duration_s()).abs() < 1e-9);
         }
-        // The schedule's steps follow one another and the plan's duration is the last end.
+        // The schedule's steps follow one another, but for the pairs that start together
+        // (one step per arm, the approaches and the way home); the plan's duration is the
+        // last end.
+        let mut together = Vec::new();
         for w in plan.schedule.windows(2) {
-            assert!(w[1].start_s >= w[0].end_s - 1e-12);
+            if w[1].start_s == w[0].start_s {
+                assert_ne!(w[1].arm, w[0].arm);
+                together.push((w[0].phase, w[1].phase));
+            } else {
+                assert!(w[1].start_s >= w[0].end_s - 1e-12, "{:?}", plan.schedule);
+            }
         }
-        assert_eq!(plan.duration_s, plan.schedule.last().unwrap().end_s);
+        for w in plan.schedule.windows(3) {
+            // After a pair, the next step waits for the longer of the two.
+            if w[1].start_s == w[0].start_s {
+                assert!(w[2].start_s >= w[0].end_s.max(w[1].end_s) - 1e-12);
+            }
+        }
+        assert!(together.iter().all(|p| matches!(
+            p,
+            (Phase::Approach, Phase::Approach) | (Phase::Home, Phase::Home)
+        )));
+        pairs += together.len();
+        let last = plan.schedule.iter().map(|s| s.end_s).fold(0.0, f64::max);
+        assert_eq!(plan.duration_s, last);
         // The paper's order: the fixer stages before the gripper.
         let start = |arm, phase| {
             plan.schedule
@@ -254,6 +297,8 @@ fn joint_speeds_stay_within_the_servo_limit_and_moves_take_the_minimum_time() {
         };
         assert!(start(ArmId::Fixer, Phase::Stage) < start(ArmId::Gripper, Phase::Stage));
     }
+    // Both arms move at once somewhere: the replays above sampled them together.
+    assert!(pairs > 0);
 }
 
 #[test]

@@ -65,6 +65,12 @@ impl Target {
 
     /// `arm`'s move in of `plan`, corrected ([`Planner::correct`]) for this fruit as it is at
     /// `pose` ([`Target::in_arm_frame`]), the arms standing at `standing` (gripper, fixer).
+    ///
+    /// The fixer's is refused unless the gripper could then come in too: once the jaw holds,
+    /// the fruit hangs from it, fixed in the arm frame however the vehicle moves, so a fixer
+    /// that grasped where the gripper cannot reach would wait for nothing. Checked here, the
+    /// refusal comes while the fruit still hangs free and the vehicle's hover can bring it
+    /// back ([`crate::harvest::sequence::SequenceConfig::reach_wait_s`]).
     pub fn correct(
         &self,
         planner: &Planner<'_>,
@@ -74,12 +80,21 @@ impl Target {
         plan: &BimanualPlan,
         standing: [Joints; 2],
     ) -> Result<Correction, String> {
-        let fixer = &standing[ArmId::Fixer as usize];
-        let (fruit_mm, peduncle_mm) =
-            self.in_arm_frame(planner.robot(), mounting, pose, arm, fixer);
-        planner
-            .correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
-            .map_err(|e| e.to_string())
+        let robot = planner.robot();
+        let moved = |arm: ArmId, standing: [Joints; 2]| {
+            let fixer = &standing[ArmId::Fixer as usize];
+            let (fruit_mm, peduncle_mm) = self.in_arm_frame(robot, mounting, pose, arm, fixer);
+            planner.correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
+        };
+        let c = moved(arm, standing).map_err(|e| e.to_string())?;
+        if arm == ArmId::Fixer {
+            let mut held = standing;
+            held[ArmId::Fixer as usize] = c.staging;
+            moved(ArmId::Gripper, held).map_err(|e| {
+                format!("the gripper could not then reach the fruit hanging from the jaw: {e}")
+            })?;
+        }
+        Ok(c)
     }
 }
 

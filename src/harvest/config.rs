@@ -112,6 +112,8 @@ pub struct SequenceSettings {
     pub tool_tolerance_deg: f64,
     /// Time allowed after a step's nominal end for its read-back to agree (s).
     pub settle_s: f64,
+    /// A refused correction is asked again for this long before the step fails (s).
+    pub reach_wait_s: f64,
     /// Correct each arm's move in from the latest vehicle pose just before it moves in
     /// (attitude and drift compensation); off only to measure what it gives.
     pub compensate: bool,
@@ -163,6 +165,7 @@ impl From<&HarvestConfig> for SequenceConfig {
             waypoint_tolerance_deg: s.waypoint_tolerance_deg,
             tool_tolerance_deg: s.tool_tolerance_deg,
             settle_s: s.settle_s,
+            reach_wait_s: s.reach_wait_s,
             compensate: s.compensate,
         }
     }
@@ -386,6 +389,7 @@ impl SequenceSettings {
             "3 is usual",
         );
         v.positive(&k("settle_s"), self.settle_s, "0.6 is usual");
+        v.non_negative(&k("reach_wait_s"), self.reach_wait_s);
     }
 }
 
@@ -571,6 +575,11 @@ mod tests {
                 "harvest.sequence.tool_tolerance_deg",
             ),
             ("settle_s: 0.6", "settle_s: 0", "harvest.sequence.settle_s"),
+            (
+                "reach_wait_s: 3.0",
+                "reach_wait_s: -1",
+                "harvest.sequence.reach_wait_s",
+            ),
         ] {
             assert_eq!(invalid_keys(from, to), vec![key], "{to}");
         }

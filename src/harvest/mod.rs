@@ -6,6 +6,7 @@
 //! read-back requests, stops, and how the harvest ended.
 //! - [`sequence`]: fixer holds, gripper grasps and twists, both home; every step verified;
 //!   abort or failure at any step stops, opens the hands and stows along the checked paths;
+//! - [`moves`]: an arm move, or both arms' on one clock, and how the moves made are undone;
 //! - [`runner`]: carries the sequence's actions out on the arms, on a thread of its own;
 //! - [`config`]: the `harvest` section of the configuration, the planner's and the
 //!   sequence's settings;
@@ -16,5 +17,6 @@
 pub mod aloft;
 pub mod config;
 pub mod guard;
+pub mod moves;
 pub mod runner;
 pub mod sequence;

@@ -97,7 +97,7 @@ fn carry_out(
             standing,
         } => Some(match around.correct(arm, &plan, standing) {
             Ok(c) => Feedback::Corrected(Box::new(c)),
-            Err(e) => Feedback::Error(e),
+            Err(e) => Feedback::Refused(e),
         }),
     }
 }

@@ -1,8 +1,10 @@
-//! The bimanual harvest sequence as a pure state machine (SPEC "Facts from the paper"): the
-//! fixer approaches, stages on the peduncle and closes; after `AVO_FIX_DELAY` the gripper
-//! approaches, stages on the fruit, closes its iris and twists the wrist; the gripper
-//! retreats with the fruit, the fixer lets go and goes home, the gripper deposits the fruit
-//! and goes home.
+//! The bimanual harvest sequence as a pure state machine (SPEC "Facts from the paper"): both
+//! arms approach (together where the plan says so); the fixer stages on the peduncle and
+//! closes; after `AVO_FIX_DELAY` the gripper stages on the fruit, closes its iris and twists
+//! the wrist; the gripper retreats with the fruit, the fixer lets go and backs out, the
+//! gripper drops the fruit, and both go home (together where the plan says so). A move of
+//! both arms is one [`crate::harvest::moves::Move`]: both arms meet each waypoint before
+//! either goes on, so they keep the clock the planner checked them on.
 //!
 //! In: a [`BimanualPlan`], the time ([`Sequence::tick`]), what the runner observed
 //! ([`Feedback`]: read-backs, a corrected move, a servo error) and aborts. Out: [`Action`]s for
@@ -29,6 +31,7 @@
 
 use std::collections::VecDeque;
 
+use crate::harvest::moves::{unwinding, Move};
 use crate::model::robot::{ArmId, Joints};
 use crate::plan::{BimanualPlan, Correction, Phase, Trajectory};
 use crate::servo::arms::Tool;
@@ -39,6 +42,13 @@ const POLL_S: f64 = 0.05;
 /// How often a moving arm is read back while the next segment waits for it to reach its
 /// waypoint (s): a segment's own time is a few hundred ms.
 const WAYPOINT_POLL_S: f64 = 0.01;
+
+/// A correction is answered within this (s): the planner takes about a millisecond.
+const CORRECTION_ANSWER_S: f64 = 1.0;
+
+/// A refused correction is asked again after this (s): a hovering vehicle moves a few
+/// millimetres in it.
+const RECORRECT_S: f64 = 0.1;
 
 /// End-effector strokes and the checks of the sequence.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,6 +75,10 @@ pub struct SequenceConfig {
     pub tool_tolerance_deg: f64,
     /// Time allowed after a step's nominal end for its read-back to agree (s).
     pub settle_s: f64,
+    /// A correction the planner refuses (the fruit out of reach, or the way in blocked, from
+    /// where the vehicle is now) is asked again for this long before the step fails (s): a
+    /// hovering vehicle wanders a few centimetres about its hold point and comes back.
+    pub reach_wait_s: f64,
     /// Correct each arm's move in from the latest vehicle pose just before it moves in
     /// (attitude and drift compensation; off only to measure what it gives).
     pub compensate: bool,
@@ -83,6 +97,7 @@ impl Default for SequenceConfig {
             waypoint_tolerance_deg: 1.0,
             tool_tolerance_deg: 3.0,
             settle_s: 0.6,
+            reach_wait_s: 3.0,
             compensate: true,
         }
     }
@@ -117,7 +132,7 @@ pub enum Action {
     StopAll,
     /// Re-express the fruit in the arm frame with the latest vehicle pose and correct `arm`'s
     /// move in ([`crate::plan::Planner::correct`]); answer with [`Feedback::Corrected`] or
-    /// [`Feedback::Error`].
+    /// [`Feedback::Refused`].
     Correct {
         /// The arm about to move in.
         arm: ArmId,
@@ -137,12 +152,14 @@ pub enum Feedback {
     Tool(Tool, f64),
     /// An arm's move in, corrected from the latest vehicle pose.
     Corrected(Box<Correction>),
+    /// No corrected move in from where the vehicle is now (why, in words): asked again until
+    /// [`SequenceConfig::reach_wait_s`] has passed, then the step fails with this reason.
+    Refused(String),
     /// A read-back got no usable answer (the bus's own retries spent): the step keeps asking
     /// until its deadline, then fails with this reason. A busy bus or a noisy line loses a
     /// reply now and then; only a servo that stays silent ends the harvest.
     Unread(String),
-    /// An action failed (a command the bus refused, a correction that found the fruit out of
-    /// reach): the sequence fails safe.
+    /// An action failed (a command the bus refused): the sequence fails safe.
     Error(String),
 }
 
@@ -152,6 +169,10 @@ pub enum SequenceError {
     /// The schedule stages the gripper before (or without) the fixer holding the peduncle.
     #[error("the plan stages the gripper before the fixer holds the peduncle")]
     FixerLast,
+    /// The schedule moves both arms at once in a phase with a tool step (only approaches and
+    /// the way home may run together).
+    #[error("the plan moves both arms at once where a tool step comes between them")]
+    Together,
 }
 
 /// How a sequence ended.
@@ -177,9 +198,10 @@ pub enum Outcome {
 
 #[derive(Debug, Clone, PartialEq)]
 enum Op {
-    Arm(ArmId, Phase),
+    /// One arm's phase, or both arms' phases that the plan runs together.
+    Arms(Vec<(ArmId, Phase)>),
     /// Stowing: run back along a move made before.
-    Undo(ArmId, Trajectory),
+    Undo(Move),
     Tool {
         tool: Tool,
         deg: f64,
@@ -188,35 +210,50 @@ enum Op {
     Wait(f64),
     /// Correct this arm's move in, from where it waits.
     Correct(ArmId),
-    /// Stowing: a tool commanded open when the stow began, read back until it is open or
-    /// the deadline passes (no new command, no new tool time).
+    /// Open these tools at once, then read each back open ([`Op::Opened`]).
+    Release(Vec<Tool>),
+    /// A tool commanded open (by a release or when the stow began), read back until it is
+    /// open or the deadline passes (no new command, no new tool time).
     Opened(Tool, Timestamp),
 }
 
 impl Op {
-    fn name(&self) -> String {
-        match self {
-            Op::Arm(a, p) => format!("{} {p:?}", a.name()),
-            Op::Undo(a, _) => format!("{} back", a.name()),
+    /// What the log says when it starts: one entry per phase, a joint move too, so the log
+    /// reads as the schedule.
+    fn log_lines(&self) -> Vec<String> {
+        let line = match self {
+            Op::Arms(v) => {
+                return v
+                    .iter()
+                    .map(|(a, p)| format!("{} {p:?}", a.name()))
+                    .collect();
+            }
+            Op::Undo(m) => format!("{} back", m.arms()),
             Op::Tool { tool, deg, .. } => format!("{tool:?} to {deg:.0} deg"),
             Op::Wait(s) => format!("wait {s:.2} s"),
             Op::Correct(a) => format!("{} correction", a.name()),
             Op::Opened(tool, _) => format!("{tool:?} open"),
-        }
+            Op::Release(tools) => {
+                return tools
+                    .iter()
+                    .map(|tool| format!("{tool:?} to 0 deg"))
+                    .collect();
+            }
+        };
+        vec![line]
     }
 }
 
-/// A trajectory being sent segment by segment, then verified.
+/// A [`Move`] being sent segment by segment, then verified.
 #[derive(Debug, Clone)]
 struct Motion {
-    arm: ArmId,
-    traj: Trajectory,
-    /// When the trajectory's time 0 was (moved later when a segment went out late).
+    mv: Move,
+    /// When the move's time 0 was (moved later when a segment went out late).
     started: Timestamp,
     /// Index of the next point to command.
     next: usize,
-    /// The arm was read back at the waypoint the next segment starts from.
-    at_waypoint: bool,
+    /// Each part's arm was read back at the waypoint the next segment starts from.
+    at_waypoint: Vec<bool>,
     /// When the next read-back may be asked for, while waiting for that.
     next_poll: Timestamp,
 }
@@ -226,9 +263,9 @@ enum State {
     /// Start the op at the head of the queue.
     Next,
     Moving(Motion),
+    /// The arms of a move read back until each is at its goal (`true` once it was).
     VerifyArm {
-        arm: ArmId,
-        goal: Joints,
+        goals: Vec<(ArmId, Joints, bool)>,
         deadline: Timestamp,
         next_poll: Timestamp,
     },
@@ -239,7 +276,19 @@ enum State {
         next_poll: Timestamp,
     },
     Waiting(Timestamp),
-    Correcting(ArmId, Timestamp),
+    /// A correction asked for: its answer is due by `answer_by`; refusals are asked again
+    /// until `give_up_at`.
+    Correcting {
+        arm: ArmId,
+        answer_by: Timestamp,
+        give_up_at: Timestamp,
+    },
+    /// A refused correction, asked again at `at`.
+    Recorrect {
+        arm: ArmId,
+        at: Timestamp,
+        give_up_at: Timestamp,
+    },
     Finished,
 }
 
@@ -261,7 +310,7 @@ pub struct Sequence {
     /// Where the arms stood when the plan was made (gripper, fixer).
     start: [Joints; 2],
     /// Arm moves made so far (the part actually run), for unwinding.
-    done: Vec<(ArmId, Trajectory)>,
+    done: Vec<Move>,
     /// Set once an abort or a failure turned the sequence into stowing.
     ending: Option<Ending>,
     /// Stowing itself failed, and why.
@@ -282,58 +331,6 @@ fn max_error_deg(a: &[f64], b: &[f64]) -> (usize, f64) {
             (0, 0.0),
             |best, (i, e)| if e > best.1 { (i, e) } else { best },
         )
-}
-
-fn reversed(t: &Trajectory) -> Trajectory {
-    let end = t.duration_s();
-    Trajectory {
-        points: t.points.iter().rev().map(|(s, q)| (end - s, *q)).collect(),
-    }
-}
-
-/// Two arm poses this close (rad, every joint) are one: the plan's moves back out end
-/// exactly where its moves in began.
-const SAME_POSE_RAD: f64 = 1e-6;
-
-/// The moves that bring both arms from where `done` left them back to `start` (gripper,
-/// fixer), in order: `done` undone last first, each along the path it came, skipping every
-/// stretch that brought both arms back to where they already were before it (a move in and
-/// its move back out). An arm at `home` (where the plan's move home ends) counts as back at
-/// its start: the start is where it was read back, a servo step or two off home. Each undone
-/// move was checked against the other arm standing as it stands now, so the unwinding stays
-/// on checked paths; it never goes back in to come out.
-fn unwinding(
-    start: [Joints; 2],
-    home: [Joints; 2],
-    done: &[(ArmId, Trajectory)],
-) -> Vec<(ArmId, Trajectory)> {
-    let near = |x: &Joints, y: &Joints| {
-        x.iter()
-            .zip(y.iter())
-            .all(|(p, q)| (p - q).abs() <= SAME_POSE_RAD)
-    };
-    let mut poses = vec![start];
-    for (arm, t) in done {
-        let a = *arm as usize;
-        let mut q = poses[poses.len() - 1];
-        let end = t.last();
-        q[a] = if near(&end, &home[a]) { start[a] } else { end };
-        poses.push(q);
-    }
-    let same = |a: &[Joints; 2], b: &[Joints; 2]| near(&a[0], &b[0]) && near(&a[1], &b[1]);
-    let mut undo = Vec::new();
-    let mut i = done.len();
-    while i > 0 {
-        // The earliest time the arms stood as they stand now.
-        let j = (0..i).find(|&j| same(&poses[j], &poses[i])).unwrap_or(i);
-        if j == 0 {
-            break;
-        }
-        let (arm, t) = &done[j - 1];
-        undo.push((*arm, reversed(t)));
-        i = j - 1;
-    }
-    undo
 }
 
 impl Sequence {
@@ -373,7 +370,21 @@ impl Sequence {
             p.to_staging.points.first().map_or(p.approach, |(_, q)| *q)
         });
         let mut ops = VecDeque::new();
-        for step in &plan.schedule {
+        let mut steps = plan.schedule.iter().peekable();
+        while let Some(step) = steps.next() {
+            let arm = |step: &crate::plan::Step| Op::Arms(vec![(step.arm, step.phase)]);
+            if let Some(with) = steps.next_if(|n| n.arm != step.arm && n.start_s == step.start_s) {
+                // Both arms at once, as the planner checked them: moves with no tool step.
+                let plain = |p| matches!(p, Phase::Approach | Phase::Home);
+                if !plain(step.phase) || !plain(with.phase) {
+                    return Err(SequenceError::Together);
+                }
+                ops.push_back(Op::Arms(vec![
+                    (step.arm, step.phase),
+                    (with.arm, with.phase),
+                ]));
+                continue;
+            }
             match (step.arm, step.phase) {
                 (ArmId::Gripper, Phase::Stage) => {
                     // The fixer has held for AVO_FIX_DELAY; then the gripper moves in from
@@ -382,7 +393,7 @@ impl Sequence {
                     if cfg.compensate {
                         ops.push_back(Op::Correct(ArmId::Gripper));
                     }
-                    ops.push_back(Op::Arm(step.arm, step.phase));
+                    ops.push_back(arm(step));
                     ops.push_back(close(Tool::Fingers, cfg.fingers_closed_deg));
                     ops.push_back(open(Tool::Wrist, cfg.twist_deg));
                 }
@@ -392,19 +403,19 @@ impl Sequence {
                     if cfg.compensate {
                         ops.push_back(Op::Correct(ArmId::Fixer));
                     }
-                    ops.push_back(Op::Arm(step.arm, step.phase));
+                    ops.push_back(arm(step));
                     ops.push_back(close(Tool::Jaw, cfg.jaw_closed_deg));
                 }
                 (ArmId::Fixer, Phase::Retreat) => {
                     ops.push_back(open(Tool::Jaw, 0.0));
-                    ops.push_back(Op::Arm(step.arm, step.phase));
+                    ops.push_back(arm(step));
                 }
                 (ArmId::Gripper, Phase::Deposit) => {
-                    ops.push_back(Op::Arm(step.arm, step.phase));
-                    ops.push_back(open(Tool::Fingers, 0.0));
-                    ops.push_back(open(Tool::Wrist, 0.0));
+                    ops.push_back(arm(step));
+                    // The fruit drops as the iris opens; the wrist untwists meanwhile.
+                    ops.push_back(Op::Release(vec![Tool::Fingers, Tool::Wrist]));
                 }
-                (arm, phase) => ops.push_back(Op::Arm(arm, phase)),
+                _ => ops.push_back(arm(step)),
             }
         }
         Ok(Self {
@@ -467,15 +478,27 @@ impl Sequence {
             (
                 Feedback::Arm(arm, q),
                 State::VerifyArm {
-                    arm: a,
-                    goal,
+                    mut goals,
                     deadline,
-                    ..
+                    next_poll,
                 },
-            ) if arm == a => {
+            ) if goals.iter().any(|g| g.0 == arm) => {
+                let Some(g) = goals.iter_mut().find(|g| g.0 == arm) else {
+                    return out;
+                };
+                let goal = g.1;
                 let (i, err) = max_error_deg(&q, &goal);
                 if err <= self.cfg.joint_tolerance_deg {
-                    self.state = State::Next;
+                    g.2 = true;
+                    self.state = if goals.iter().all(|g| g.2) {
+                        State::Next
+                    } else {
+                        State::VerifyArm {
+                            goals,
+                            deadline,
+                            next_poll,
+                        }
+                    };
                 } else if now >= deadline {
                     let why = format!(
                         "{} joint {} at {:.1} deg, {:.1} deg from its goal {:.1} deg",
@@ -507,26 +530,51 @@ impl Sequence {
                     self.fail(why, now, &mut out);
                 }
             }
-            (Feedback::Arm(arm, q), State::Moving(mut m)) if arm == m.arm && m.next > 1 => {
-                let waypoint = &m.traj.points[m.next - 1].1;
+            (Feedback::Arm(arm, q), State::Moving(mut m)) if m.next > 1 => {
+                let Some(k) = m.mv.parts.iter().position(|(a, _)| *a == arm) else {
+                    return out;
+                };
+                let waypoint = &m.mv.parts[k].1.points[m.next - 1].1;
                 if max_error_deg(&q, waypoint).1 <= self.cfg.waypoint_tolerance_deg {
-                    let late_s = now.secs_since(m.started.offset_secs(m.traj.points[m.next - 1].0));
+                    let late_s = now.secs_since(m.started.offset_secs(m.mv.time(m.next - 1)));
                     if late_s > 0.02 {
                         // Worth knowing on a real bus: how late the servos follow.
                         tracing::debug!(
                             "{} reached waypoint {} {:.0} ms late",
-                            m.arm.name(),
+                            arm.name(),
                             m.next - 1,
                             late_s * 1e3
                         );
                     }
-                    m.at_waypoint = true;
+                    m.at_waypoint[k] = true;
                     self.state = State::Moving(m);
                 }
             }
-            (Feedback::Corrected(c), State::Correcting(arm, _)) => {
+            (Feedback::Corrected(c), State::Correcting { arm, .. }) => {
                 self.corrected[arm as usize] = Some(*c);
                 self.state = State::Next;
+            }
+            (
+                Feedback::Refused(why),
+                State::Correcting {
+                    arm, give_up_at, ..
+                },
+            ) => {
+                if now >= give_up_at {
+                    let waited = self.cfg.reach_wait_s;
+                    let why = format!(
+                        "{} correction: {why} (still so after {waited:.1} s)",
+                        arm.name()
+                    );
+                    self.fail(why, now, &mut out);
+                } else {
+                    tracing::debug!("{} correction refused, asking again: {why}", arm.name());
+                    self.state = State::Recorrect {
+                        arm,
+                        at: now.offset_secs(RECORRECT_S),
+                        give_up_at,
+                    };
+                }
             }
             // A late answer to something no longer asked: nothing to do.
             _ => {}
@@ -553,10 +601,15 @@ impl Sequence {
 
     fn current_step(&self) -> String {
         match &self.state {
-            State::Moving(m) => format!("{} move", m.arm.name()),
-            State::VerifyArm { arm, .. } => format!("{} move", arm.name()),
+            State::Moving(m) => format!("{} move", m.mv.arms()),
+            State::VerifyArm { goals, .. } => {
+                let names: Vec<&str> = goals.iter().map(|g| g.0.name()).collect();
+                format!("{} move", names.join(" and "))
+            }
             State::VerifyTool { tool, .. } => format!("{tool:?}"),
-            State::Correcting(arm, _) => format!("{} correction", arm.name()),
+            State::Correcting { arm, .. } | State::Recorrect { arm, .. } => {
+                format!("{} correction", arm.name())
+            }
             _ => "sequence".into(),
         }
     }
@@ -582,10 +635,9 @@ impl Sequence {
         if let State::Moving(m) = &self.state {
             // The part of the interrupted move that ran is undone too: at most up to the
             // last waypoint commanded.
-            let commanded = m.traj.points[m.next - 1].0;
+            let commanded = m.mv.time(m.next - 1);
             let ran = now.secs_since(m.started).clamp(0.0, commanded);
-            let part = m.traj.slice(0.0, ran);
-            self.done.push((m.arm, part));
+            self.done.push(m.mv.slice(0.0, ran));
         }
         let t = self.cfg.tool_time_ms;
         // Every tool starts opening at once; the hands are then read back open, one after
@@ -603,14 +655,14 @@ impl Sequence {
             });
         }
         // Unwinding runs through the same machinery: each undo is a reversed move.
-        let done: Vec<(ArmId, Trajectory)> = self.done.drain(..).collect();
+        let done: Vec<Move> = self.done.drain(..).collect();
         let home = ArmId::ALL.map(|a| {
             let p = self.plan.arm(a);
             p.phase(Phase::Home)
                 .map_or(self.start[a as usize], Trajectory::last)
         });
-        for (arm, traj) in unwinding(self.start, home, &done) {
-            ops.push_back(Op::Undo(arm, traj));
+        for m in unwinding(self.start, home, &done) {
+            ops.push_back(Op::Undo(m));
         }
         self.ops = ops;
         self.state = State::Next;
@@ -635,10 +687,8 @@ impl Sequence {
     /// the plan was made.
     fn standing(&self) -> [Joints; 2] {
         let mut q = self.start;
-        for (arm, t) in &self.done {
-            if let Some((_, end)) = t.points.last() {
-                q[*arm as usize] = *end;
-            }
+        for (arm, t) in self.done.iter().flat_map(|m| &m.parts) {
+            q[*arm as usize] = t.last();
         }
         q
     }
@@ -656,23 +706,32 @@ impl Sequence {
             State::Finished => {}
             State::Next => self.start_next(now, out),
             State::Moving(mut m) => {
-                while m.next < m.traj.points.len() {
-                    let t_prev = m.traj.points[m.next - 1].0;
+                while m.next < m.mv.points() {
+                    let t_prev = m.mv.time(m.next - 1);
                     let due = m.started.offset_secs(t_prev);
                     if now < due {
                         break;
                     }
                     // The first segment starts where the last step was verified; every later
-                    // one waits for the arm to be read back at its starting waypoint.
-                    if m.next > 1 && !m.at_waypoint {
+                    // one waits for every arm of the move to be read back at its starting
+                    // waypoint.
+                    let behind: Vec<ArmId> =
+                        m.mv.parts
+                            .iter()
+                            .zip(&m.at_waypoint)
+                            .filter(|(_, at)| !**at)
+                            .map(|((a, _), _)| *a)
+                            .collect();
+                    if m.next > 1 && !behind.is_empty() {
                         if now > due.offset_secs(self.cfg.settle_s) {
+                            let names: Vec<&str> = behind.iter().map(|a| a.name()).collect();
+                            let names = names.join(" and ");
                             let why = match self.unread.take() {
-                                Some(e) => format!("{} move: {e}", m.arm.name()),
+                                Some(e) => format!("{names} move: {e}"),
                                 None => format!(
-                                    "{} did not reach waypoint {} of {} within {:.1} s of its time",
-                                    m.arm.name(),
+                                    "{names} did not reach waypoint {} of {} within {:.1} s of its time",
                                     m.next - 1,
-                                    m.traj.points.len() - 1,
+                                    m.mv.points() - 1,
                                     self.cfg.settle_s
                                 ),
                             };
@@ -680,7 +739,7 @@ impl Sequence {
                             return;
                         }
                         if now >= m.next_poll {
-                            out.push(Action::ReadArm(m.arm));
+                            out.extend(behind.into_iter().map(Action::ReadArm));
                             m.next_poll = now.offset_secs(WAYPOINT_POLL_S);
                         }
                         break;
@@ -689,25 +748,36 @@ impl Sequence {
                     // rest of the move is shifted by the delay, so no segment goes out before
                     // the one before it had its full time.
                     m.started = m.started.offset_secs(now.secs_since(due));
-                    let (t, q) = m.traj.points[m.next];
-                    out.push(Action::MoveArm {
-                        arm: m.arm,
-                        joints: q,
-                        time_ms: ((t - t_prev) * 1e3).round().clamp(0.0, 30_000.0) as u16,
-                    });
+                    let t = m.mv.time(m.next);
+                    let time_ms = ((t - t_prev) * 1e3).round().clamp(0.0, 30_000.0) as u16;
+                    for (arm, traj) in &m.mv.parts {
+                        let (from, to) = (traj.points[m.next - 1].1, traj.points[m.next].1);
+                        // An arm of a joint move that holds still here gets no command.
+                        if m.mv.parts.len() == 1 || from != to {
+                            out.push(Action::MoveArm {
+                                arm: *arm,
+                                joints: to,
+                                time_ms,
+                            });
+                        }
+                    }
                     m.next += 1;
-                    m.at_waypoint = false;
+                    m.at_waypoint.iter_mut().for_each(|at| *at = false);
                     m.next_poll = now;
                 }
-                let end = m.started.offset_secs(m.traj.duration_s());
-                if m.next >= m.traj.points.len() && now >= end {
+                let end = m.started.offset_secs(m.mv.duration_s());
+                if m.next >= m.mv.points() && now >= end {
                     if self.ending.is_none() {
-                        self.done.push((m.arm, m.traj.clone()));
+                        self.done.push(m.mv.clone());
                     }
-                    out.push(Action::ReadArm(m.arm));
+                    out.extend(m.mv.parts.iter().map(|(a, _)| Action::ReadArm(*a)));
                     self.state = State::VerifyArm {
-                        arm: m.arm,
-                        goal: m.traj.last(),
+                        goals: m
+                            .mv
+                            .parts
+                            .iter()
+                            .map(|(a, t)| (*a, t.last(), false))
+                            .collect(),
                         deadline: end.offset_secs(self.cfg.settle_s),
                         next_poll: now.offset_secs(POLL_S),
                     };
@@ -716,29 +786,30 @@ impl Sequence {
                 }
             }
             State::VerifyArm {
-                arm,
-                goal,
+                goals,
                 deadline,
                 next_poll,
             } => {
+                let waiting: Vec<ArmId> = goals.iter().filter(|g| !g.2).map(|g| g.0).collect();
+                let names: Vec<&str> = waiting.iter().map(|a| a.name()).collect();
+                let names = names.join(" and ");
                 if now >= next_poll {
-                    out.push(Action::ReadArm(arm));
+                    out.extend(waiting.iter().map(|a| Action::ReadArm(*a)));
                     self.state = State::VerifyArm {
-                        arm,
-                        goal,
+                        goals,
                         deadline,
                         next_poll: now.offset_secs(POLL_S),
                     };
                 }
                 if now >= deadline {
                     if let Some(e) = self.unread.take() {
-                        self.fail(format!("{} move: {e}", arm.name()), now, out);
+                        self.fail(format!("{names} move: {e}"), now, out);
                         return;
                     }
                 }
                 if now > deadline.offset_secs(2.0 * POLL_S + 1.0) {
                     // No read-back at all: the runner is not answering.
-                    self.fail(format!("{} read-back never came", arm.name()), now, out);
+                    self.fail(format!("{names} read-back never came"), now, out);
                 }
             }
             State::VerifyTool {
@@ -771,25 +842,33 @@ impl Sequence {
                     self.state = State::Next;
                 }
             }
-            State::Correcting(_, deadline) => {
-                if now >= deadline {
+            State::Correcting { answer_by, .. } => {
+                if now >= answer_by {
                     self.fail("correction: no answer".into(), now, out);
+                }
+            }
+            State::Recorrect {
+                arm,
+                at,
+                give_up_at,
+            } => {
+                if now >= at {
+                    self.ask_correction(arm, give_up_at, now, out);
                 }
             }
         }
     }
 
-    fn start_motion(&mut self, arm: ArmId, traj: Option<Trajectory>, now: Timestamp) {
-        self.state = match traj {
-            Some(traj) if traj.points.len() > 1 => State::Moving(Motion {
-                arm,
-                traj,
+    fn start_motion(&mut self, mv: Option<Move>, now: Timestamp) {
+        self.state = match mv {
+            Some(mv) if mv.points() > 1 => State::Moving(Motion {
+                at_waypoint: vec![false; mv.parts.len()],
+                mv,
                 started: now,
                 next: 1,
-                at_waypoint: false,
                 next_poll: now,
             }),
-            // Nothing to move (a phase this arm has not, or a zero-length undo).
+            // Nothing to move (a phase these arms have not, or a zero-length undo).
             _ => State::Next,
         };
     }
@@ -800,13 +879,19 @@ impl Sequence {
             self.finish();
             return;
         };
-        self.log.push((now, op.name()));
+        self.log
+            .extend(op.log_lines().into_iter().map(|line| (now, line)));
         match op {
-            Op::Arm(arm, phase) => {
-                let traj = self.trajectory(arm, phase);
-                self.start_motion(arm, traj, now);
+            Op::Arms(phases) => {
+                let parts: Vec<(ArmId, Trajectory)> = phases
+                    .iter()
+                    .filter_map(|&(arm, phase)| Some((arm, self.trajectory(arm, phase)?)))
+                    .filter(|(_, t)| t.points.len() > 1)
+                    .collect();
+                let mv = (!parts.is_empty()).then(|| Move::new(parts));
+                self.start_motion(mv, now);
             }
-            Op::Undo(arm, traj) => self.start_motion(arm, Some(traj), now),
+            Op::Undo(mv) => self.start_motion(Some(mv), now),
             Op::Tool { tool, deg, closing } => {
                 let t = self.cfg.tool_time_ms;
                 out.push(Action::MoveTool {
@@ -828,6 +913,20 @@ impl Sequence {
                     next_poll: end,
                 };
             }
+            Op::Release(tools) => {
+                let t = self.cfg.tool_time_ms;
+                let by = now.offset_secs(f64::from(t) * 1e-3 + self.cfg.settle_s);
+                for &tool in &tools {
+                    out.push(Action::MoveTool {
+                        tool,
+                        deg: 0.0,
+                        time_ms: t,
+                    });
+                }
+                for &tool in tools.iter().rev() {
+                    self.ops.push_front(Op::Opened(tool, by));
+                }
+            }
             Op::Opened(tool, deadline) => {
                 let tol = self.cfg.tool_tolerance_deg;
                 self.state = State::VerifyTool {
@@ -839,13 +938,28 @@ impl Sequence {
             }
             Op::Wait(s) => self.state = State::Waiting(now.offset_secs(s)),
             Op::Correct(arm) => {
-                out.push(Action::Correct {
-                    arm,
-                    plan: Box::new(self.plan.clone()),
-                    standing: self.standing(),
-                });
-                self.state = State::Correcting(arm, now.offset_secs(1.0));
+                let give_up_at = now.offset_secs(self.cfg.reach_wait_s);
+                self.ask_correction(arm, give_up_at, now, out);
             }
         }
+    }
+
+    fn ask_correction(
+        &mut self,
+        arm: ArmId,
+        give_up_at: Timestamp,
+        now: Timestamp,
+        out: &mut Vec<Action>,
+    ) {
+        out.push(Action::Correct {
+            arm,
+            plan: Box::new(self.plan.clone()),
+            standing: self.standing(),
+        });
+        self.state = State::Correcting {
+            arm,
+            answer_by: now.offset_secs(CORRECTION_ANSWER_S),
+            give_up_at,
+        };
     }
 }

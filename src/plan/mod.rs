@@ -15,21 +15,25 @@
 //! its last link (the iris closes around the fruit rather than sweeping into it), the fixer
 //! horizontally onto the peduncle. The final move is sampled along that line.
 //!
-//! The phases ([`Phase`]) and their order ([`BimanualPlan::schedule`]), one arm moving at a time:
+//! The phases ([`Phase`]) and their order ([`BimanualPlan::schedule`]):
 //! 1. gripper [`Phase::Approach`] (current -> its approach pose, short of the fruit: it
-//!    touches nothing yet, and out of the fixer's way before the fixer comes down);
-//! 2. fixer [`Phase::Approach`], fixer [`Phase::Stage`] (-> peduncle); the sequence closes
-//!    the jaw and waits `AVO_FIX_DELAY` (the paper's order: the fixer holds first);
+//!    touches nothing yet) and fixer [`Phase::Approach`], together (the paper: "both arms
+//!    bring their respective end-effectors at their staging pose") where the two moves clear
+//!    each other on one clock, else the gripper first, out of the fixer's way;
+//! 2. fixer [`Phase::Stage`] (-> peduncle); the sequence closes the jaw and waits
+//!    `AVO_FIX_DELAY` (the paper's order: the fixer holds first);
 //! 3. gripper [`Phase::Stage`] (-> fruit centre); the sequence closes the fingers and
 //!    twists the wrist;
 //! 4. gripper [`Phase::Retreat`] (back out to its approach pose, with the fruit);
-//! 5. the sequence opens the fixer's jaw; fixer [`Phase::Retreat`], fixer [`Phase::Home`];
-//! 6. gripper [`Phase::Deposit`] (-> the drop pose; the sequence opens the fingers), gripper
-//!    [`Phase::Home`].
+//! 5. the sequence opens the fixer's jaw; fixer [`Phase::Retreat`];
+//! 6. gripper [`Phase::Deposit`] (-> the drop pose; the sequence opens the fingers), then
+//!    fixer [`Phase::Home`] and gripper [`Phase::Home`] together (SPEC: "both arms return
+//!    home") where they clear each other; where the fixer at its approach pose is in the
+//!    gripper's way to the drop pose, the fixer goes home first.
 //!
 //! Every phase is collision-checked against the other arm as it stands during that phase,
-//! so a sequence may wait as long as it needs between phases (jaws, read-back) but must not
-//! overlap them. The schedule's pauses are nominal, for the cycle-time estimate only.
+//! and the two that run together against each other on one clock, so a sequence may wait as
+//! long as it needs between phases (jaws, read-back) but must not overlap any others. The schedule's pauses are nominal, for the cycle-time estimate only.
 //! Each trajectory segment is one servo command: all joints of the arm arrive together.
 
 mod correct;
@@ -173,10 +177,12 @@ pub enum Phase {
     Home,
 }
 
-/// One entry of the schedule: an arm runs one phase from `start_s` to `end_s`.
+/// One entry of the schedule: an arm runs one phase from `start_s` to `end_s`. Two steps
+/// with the same start (one per arm, next to each other) run together: the planner checked
+/// them against each other on one clock. Every other step runs with the other arm still.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Step {
-    /// Which arm moves (the other stands still).
+    /// Which arm moves.
     pub arm: ArmId,
     /// Which of its phases.
     pub phase: Phase,
@@ -836,27 +842,27 @@ impl<'a> Planner<'a> {
         let home = arm.home();
         // Out of or into the stowed pose: the precomputed way first (a straight move there
         // usually clips the landing gear the arms are folded behind).
+        // The way's end (the node nearest all joints zero) is a detour for most targets:
+        // the way is left as early as a straight move to the target (or joined as late as
+        // one from it) clears, saving up to half a second a move.
         let unstow = self.roadmaps[id as usize].unstow();
         let n = unstow.len();
-        let way = if *from == home && n > 0 {
-            Some((
-                unstow.iter().copied().chain([*to]).collect::<Vec<_>>(),
-                0..n - 1,
-            ))
+        if *from == home && n > 0 {
+            for k in 1..n {
+                let way: Vec<Joints> = unstow[..=k].iter().copied().chain([*to]).collect();
+                if let Ok(t) = self.checked_known(id, phase, &way, other, 0..k, proven) {
+                    return Ok(t);
+                }
+            }
         } else if *to == home && n > 0 {
-            Some((
-                [*from]
+            for k in 1..n {
+                let way: Vec<Joints> = [*from]
                     .into_iter()
-                    .chain(unstow.iter().rev().copied())
-                    .collect(),
-                1..n,
-            ))
-        } else {
-            None
-        };
-        if let Some((way, known)) = way {
-            if let Ok(t) = self.checked_known(id, phase, &way, other, known, proven) {
-                return Ok(t);
+                    .chain(unstow[..=k].iter().rev().copied())
+                    .collect();
+                if let Ok(t) = self.checked_known(id, phase, &way, other, 1..k + 1, proven) {
+                    return Ok(t);
+                }
             }
         }
         let straight = match self.checked(id, phase, &[*from, *to], other, proven) {
@@ -913,6 +919,14 @@ impl<'a> Planner<'a> {
         })
     }
 
+    /// The gripper's move `g` and the fixer's `f`, each already checked alone, clear each
+    /// other when both start at once on one clock.
+    fn together(&self, g: &Trajectory, f: &Trajectory) -> bool {
+        // Each was proven clear of the chassis alone: only the arms are checked here.
+        let known = [0.0..g.duration_s(), 0.0..f.duration_s()];
+        self.sweep.check(g, 0.0, f, 0.0, known).is_ok()
+    }
+
     /// Checks the fixed straight-in or back-out move `waypoints`.
     fn fixed(
         &self,
@@ -953,32 +967,71 @@ impl<'a> Planner<'a> {
         let f1 = self.connect(Fixer, Approach, &f_now, &f_app, &g_app, &mut p)?;
         let g3 = self.fixed(Gripper, Retreat, &rev(&g_in), &f_stage, &mut p)?;
         let f3 = self.fixed(Fixer, Retreat, &rev(&f_in), &g_app, &mut p)?;
-        let f4 = self.connect(Fixer, Home, &f_app, &f_home, &g_app, &mut p)?;
-        let g4 = self.connect(Gripper, Deposit, &g_app, &self.deposit, &f_home, &mut p)?;
-        let g5 = self.connect(Gripper, Home, &self.deposit, &g_home, &f_home, &mut p)?;
+        // The way out: both approaches at once where they clear each other on one clock
+        // (the paper brings both arms to staging together), else the gripper first.
+        let out_together = self.together(&g1, &f1);
+        // The way back: the gripper drops the fruit while the fixer waits at its approach
+        // pose, then both go home at once (SPEC: "both arms return home"); else, or where
+        // the fixer is in the gripper's way to the drop pose, the fixer first.
+        let drop_first = self
+            .connect(Gripper, Deposit, &g_app, &self.deposit, &f_app, &mut p)
+            .and_then(|g4| {
+                let f4 = self.connect(Fixer, Home, &f_app, &f_home, &self.deposit, &mut p)?;
+                Ok((g4, f4))
+            });
+        let (g4, f4, back_together) = match drop_first {
+            Ok((g4, f4)) => {
+                let g5 = self.connect(Gripper, Home, &self.deposit, &g_home, &f_home, &mut p)?;
+                let together = self.together(&g5, &f4);
+                (g4, f4, Some((g5, together)))
+            }
+            Err(_) => {
+                let f4 = self.connect(Fixer, Home, &f_app, &f_home, &g_app, &mut p)?;
+                let g4 = self.connect(Gripper, Deposit, &g_app, &self.deposit, &f_home, &mut p)?;
+                (g4, f4, None)
+            }
+        };
+        let g5 = match &back_together {
+            Some((g5, _)) => g5.clone(),
+            None => self.connect(Gripper, Home, &self.deposit, &g_home, &f_home, &mut p)?,
+        };
 
         let p = &self.cfg.pauses;
-        let order: [(ArmId, Phase, &Trajectory, f64); 9] = [
-            (Gripper, Approach, &g1, 0.0),
-            (Fixer, Approach, &f1, 0.0),
-            (Fixer, Stage, &f2, 0.0),
-            (Gripper, Stage, &g2, p.fixer_close_s + p.fix_delay_s),
-            (Gripper, Retreat, &g3, p.grasp_s),
-            (Fixer, Retreat, &f3, p.fixer_open_s),
-            (Fixer, Home, &f4, 0.0),
-            (Gripper, Deposit, &g4, 0.0),
-            (Gripper, Home, &g5, p.release_s),
+        // (arm, phase, motion, pause before it, starts with the step before it)
+        let mut order: Vec<(ArmId, Phase, &Trajectory, f64, bool)> = vec![
+            (Gripper, Approach, &g1, 0.0, false),
+            (Fixer, Approach, &f1, 0.0, out_together),
+            (Fixer, Stage, &f2, 0.0, false),
+            (Gripper, Stage, &g2, p.fixer_close_s + p.fix_delay_s, false),
+            (Gripper, Retreat, &g3, p.grasp_s, false),
+            (Fixer, Retreat, &f3, p.fixer_open_s, false),
         ];
+        match &back_together {
+            Some((_, together)) => order.extend([
+                (Gripper, Deposit, &g4, 0.0, false),
+                (Fixer, Home, &f4, p.release_s, false),
+                (Gripper, Home, &g5, 0.0, *together),
+            ]),
+            None => order.extend([
+                (Fixer, Home, &f4, 0.0, false),
+                (Gripper, Deposit, &g4, 0.0, false),
+                (Gripper, Home, &g5, p.release_s, false),
+            ]),
+        }
         let mut t = 0.0;
-        let mut schedule = Vec::with_capacity(order.len());
-        for (arm, phase, traj, pause) in order {
-            let start_s = t + pause;
-            t = start_s + traj.duration_s();
+        let mut schedule: Vec<Step> = Vec::with_capacity(order.len());
+        for (arm, phase, traj, pause, with_previous) in order {
+            let start_s = match schedule.last() {
+                Some(prev) if with_previous => prev.start_s,
+                _ => t + pause,
+            };
+            let end_s = start_s + traj.duration_s();
+            t = t.max(end_s);
             schedule.push(Step {
                 arm,
                 phase,
                 start_s,
-                end_s: t,
+                end_s,
             });
         }
         let arm_plan = |id: ArmId, stage: Joints, app: Joints, phases: Vec<(Phase, Trajectory)>| {

@@ -93,6 +93,14 @@ impl Trajectory {
         self
     }
 
+    /// The joints at each of `times` (s, non-decreasing from 0): the same motion when `times`
+    /// holds every one of this trajectory's own point times.
+    pub fn on_times(&self, times: &[f64]) -> Trajectory {
+        Trajectory {
+            points: times.iter().map(|&t| (t, self.at(t))).collect(),
+        }
+    }
+
     /// The part between `t0` and `t1` (s), restarted at time 0; exact when both are waypoint
     /// times, as phase boundaries are.
     pub fn slice(&self, t0: f64, t1: f64) -> Trajectory {

@@ -696,6 +696,10 @@ pub async fn run(
         if !f.telemetry_back {
             say("warning: the companion's telemetry did not come back within 15 s");
         }
+        // What reached the ground station before it asks again (the link's replay of what it
+        // could not hear, a final answer said again among it) is read first, as a ground
+        // station that reads all the time would have: only what comes after answers the start.
+        ground_texts.extend(waiting_texts(&gcs, &mut texts).await);
         let again = command(MavCmd::MAV_CMD_USER_1, 1.0, 0.0, 0);
         gcs.send_to(&encode(header, &again), mock_addr).await?;
         let answer = ground_answer(&gcs, &mut texts, MavCmd::MAV_CMD_USER_1, 10.0)
@@ -816,6 +820,22 @@ async fn ground_answer(
         }
     }
     result.map(|r| (r, said))
+}
+
+/// The companion's texts among what reaches the ground station in the next second (the
+/// autopilot's telemetry never stops coming: a second, not a quiet spell, bounds it).
+async fn waiting_texts(gcs: &UdpSocket, texts: &mut Reassembler) -> Vec<String> {
+    let mut buf = vec![0u8; 4096];
+    let mut said = Vec::new();
+    let until = tokio::time::Instant::now() + Duration::from_secs(1);
+    while let Ok(Ok((n, _))) = tokio::time::timeout_at(until, gcs.recv_from(&mut buf)).await {
+        if let Ok((h, MavMessage::STATUSTEXT(s))) = decode(&buf[..n]) {
+            if h.component_id == COMPANION {
+                said.extend(texts.push(h.system_id, h.component_id, &s));
+            }
+        }
+    }
+    said
 }
 
 /// Which harvest attempt (or phase) was under way `t_s` after the start, in words.
