@@ -483,13 +483,11 @@ impl Sequence {
                     next_poll,
                 },
             ) if goals.iter().any(|g| g.0 == arm) => {
-                let Some(g) = goals.iter_mut().find(|g| g.0 == arm) else {
-                    return out;
-                };
-                let goal = g.1;
+                let k = goals.iter().position(|g| g.0 == arm).unwrap_or_default();
+                let goal = goals[k].1;
                 let (i, err) = max_error_deg(&q, &goal);
                 if err <= self.cfg.joint_tolerance_deg {
-                    g.2 = true;
+                    goals[k].2 = true;
                     self.state = if goals.iter().all(|g| g.2) {
                         State::Next
                     } else {
@@ -530,10 +528,14 @@ impl Sequence {
                     self.fail(why, now, &mut out);
                 }
             }
-            (Feedback::Arm(arm, q), State::Moving(mut m)) if m.next > 1 => {
-                let Some(k) = m.mv.parts.iter().position(|(a, _)| *a == arm) else {
-                    return out;
-                };
+            (Feedback::Arm(arm, q), State::Moving(mut m))
+                if m.next > 1 && m.mv.parts.iter().any(|(a, _)| *a == arm) =>
+            {
+                let k =
+                    m.mv.parts
+                        .iter()
+                        .position(|(a, _)| *a == arm)
+                        .unwrap_or_default();
                 let waypoint = &m.mv.parts[k].1.points[m.next - 1].1;
                 if max_error_deg(&q, waypoint).1 <= self.cfg.waypoint_tolerance_deg {
                     let late_s = now.secs_since(m.started.offset_secs(m.mv.time(m.next - 1)));

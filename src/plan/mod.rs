@@ -33,7 +33,8 @@
 //!
 //! Every phase is collision-checked against the other arm as it stands during that phase,
 //! and the two that run together against each other on one clock, so a sequence may wait as
-//! long as it needs between phases (jaws, read-back) but must not overlap any others. The schedule's pauses are nominal, for the cycle-time estimate only.
+//! long as it needs between phases (jaws, read-back) but must not overlap any others. The
+//! schedule's pauses are nominal, for the cycle-time estimate only.
 //! Each trajectory segment is one servo command: all joints of the arm arrive together.
 
 mod correct;
