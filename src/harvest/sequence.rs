@@ -641,21 +641,13 @@ impl Sequence {
             let ran = now.secs_since(m.started).clamp(0.0, commanded);
             self.done.push(m.mv.slice(0.0, ran));
         }
-        let t = self.cfg.tool_time_ms;
         // Every tool starts opening at once; the hands are then read back open, one after
         // the other but within the same tool time, before any arm moves.
-        let by = now.offset_secs(f64::from(t) * 1e-3 + self.cfg.settle_s);
+        let by = self.command_open(&[Tool::Wrist, Tool::Fingers, Tool::Jaw], now, out);
         let mut ops = VecDeque::from(vec![
             Op::Opened(Tool::Fingers, by),
             Op::Opened(Tool::Jaw, by),
         ]);
-        for tool in [Tool::Wrist, Tool::Fingers, Tool::Jaw] {
-            out.push(Action::MoveTool {
-                tool,
-                deg: 0.0,
-                time_ms: t,
-            });
-        }
         // Unwinding runs through the same machinery: each undo is a reversed move.
         let done: Vec<Move> = self.done.drain(..).collect();
         let home = ArmId::ALL.map(|a| {
@@ -668,6 +660,17 @@ impl Sequence {
         }
         self.ops = ops;
         self.state = State::Next;
+    }
+
+    /// Commands `tools` open, all at once; by the returned time each must read back open.
+    fn command_open(&self, tools: &[Tool], now: Timestamp, out: &mut Vec<Action>) -> Timestamp {
+        let t = self.cfg.tool_time_ms;
+        out.extend(tools.iter().map(|&tool| Action::MoveTool {
+            tool,
+            deg: 0.0,
+            time_ms: t,
+        }));
+        now.offset_secs(f64::from(t) * 1e-3 + self.cfg.settle_s)
     }
 
     fn finish(&mut self) {
@@ -916,15 +919,7 @@ impl Sequence {
                 };
             }
             Op::Release(tools) => {
-                let t = self.cfg.tool_time_ms;
-                let by = now.offset_secs(f64::from(t) * 1e-3 + self.cfg.settle_s);
-                for &tool in &tools {
-                    out.push(Action::MoveTool {
-                        tool,
-                        deg: 0.0,
-                        time_ms: t,
-                    });
-                }
+                let by = self.command_open(&tools, now, out);
                 for &tool in tools.iter().rev() {
                     self.ops.push_front(Op::Opened(tool, by));
                 }

@@ -848,22 +848,24 @@ impl<'a> Planner<'a> {
         // one from it) clears, saving up to half a second a move.
         let unstow = self.roadmaps[id as usize].unstow();
         let n = unstow.len();
-        if *from == home && n > 0 {
-            for k in 1..n {
-                let way: Vec<Joints> = unstow[..=k].iter().copied().chain([*to]).collect();
-                if let Ok(t) = self.checked_known(id, phase, &way, other, 0..k, proven) {
-                    return Ok(t);
-                }
-            }
-        } else if *to == home && n > 0 {
-            for k in 1..n {
-                let way: Vec<Joints> = [*from]
-                    .into_iter()
-                    .chain(unstow[..=k].iter().rev().copied())
-                    .collect();
-                if let Ok(t) = self.checked_known(id, phase, &way, other, 1..k + 1, proven) {
-                    return Ok(t);
-                }
+        // Each way, with the span of its waypoints already proven clear of the chassis.
+        let ways: Vec<(Vec<Joints>, std::ops::Range<usize>)> = if *from == home {
+            (1..n)
+                .map(|k| (unstow[..=k].iter().copied().chain([*to]).collect(), 0..k))
+                .collect()
+        } else if *to == home {
+            (1..n)
+                .map(|k| {
+                    let back = unstow[..=k].iter().rev().copied();
+                    ([*from].into_iter().chain(back).collect(), 1..k + 1)
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        for (way, known) in ways {
+            if let Ok(t) = self.checked_known(id, phase, &way, other, known, proven) {
+                return Ok(t);
             }
         }
         let straight = match self.checked(id, phase, &[*from, *to], other, proven) {
@@ -980,22 +982,17 @@ impl<'a> Planner<'a> {
                 let f4 = self.connect(Fixer, Home, &f_app, &f_home, &self.deposit, &mut p)?;
                 Ok((g4, f4))
             });
-        let (g4, f4, back_together) = match drop_first {
-            Ok((g4, f4)) => {
-                let g5 = self.connect(Gripper, Home, &self.deposit, &g_home, &f_home, &mut p)?;
-                let together = self.together(&g5, &f4);
-                (g4, f4, Some((g5, together)))
-            }
+        let (g4, f4, drop_first) = match drop_first {
+            Ok((g4, f4)) => (g4, f4, true),
             Err(_) => {
                 let f4 = self.connect(Fixer, Home, &f_app, &f_home, &g_app, &mut p)?;
                 let g4 = self.connect(Gripper, Deposit, &g_app, &self.deposit, &f_home, &mut p)?;
-                (g4, f4, None)
+                (g4, f4, false)
             }
         };
-        let g5 = match &back_together {
-            Some((g5, _)) => g5.clone(),
-            None => self.connect(Gripper, Home, &self.deposit, &g_home, &f_home, &mut p)?,
-        };
+        // Either way the gripper goes home with the fixer home or going there.
+        let g5 = self.connect(Gripper, Home, &self.deposit, &g_home, &f_home, &mut p)?;
+        let back_together = drop_first && self.together(&g5, &f4);
 
         let p = &self.cfg.pauses;
         // (arm, phase, motion, pause before it, starts with the step before it)
@@ -1007,17 +1004,18 @@ impl<'a> Planner<'a> {
             (Gripper, Retreat, &g3, p.grasp_s, false),
             (Fixer, Retreat, &f3, p.fixer_open_s, false),
         ];
-        match &back_together {
-            Some((_, together)) => order.extend([
+        if drop_first {
+            order.extend([
                 (Gripper, Deposit, &g4, 0.0, false),
                 (Fixer, Home, &f4, p.release_s, false),
-                (Gripper, Home, &g5, 0.0, *together),
-            ]),
-            None => order.extend([
+                (Gripper, Home, &g5, 0.0, back_together),
+            ]);
+        } else {
+            order.extend([
                 (Fixer, Home, &f4, 0.0, false),
                 (Gripper, Deposit, &g4, 0.0, false),
                 (Gripper, Home, &g5, p.release_s, false),
-            ]),
+            ]);
         }
         let mut t = 0.0;
         let mut schedule: Vec<Step> = Vec::with_capacity(order.len());
