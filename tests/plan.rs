@@ -4,6 +4,7 @@
 
 use avoharvest::config::Config;
 use avoharvest::estimate::state::VehiclePose;
+use avoharvest::model::camera::Camera;
 use avoharvest::model::frames::Mounting;
 use avoharvest::model::robot::{ArmId, Joints, Robot};
 use avoharvest::model::workspace::WorkspaceMap;
@@ -15,6 +16,7 @@ struct World {
     robot: Robot,
     map: WorkspaceMap,
     mounting: Mounting,
+    camera: Camera,
 }
 
 fn world() -> &'static World {
@@ -27,6 +29,7 @@ fn world() -> &'static World {
             robot,
             map,
             mounting: Mounting::new(&c.mounting),
+            camera: Camera::new(&c.camera),
         }
     })
 }
@@ -406,6 +409,57 @@ fn infeasible_targets_say_why_and_the_displacement_makes_them_feasible() {
             "{fruit:?}: {shift:?}"
         );
     }
+}
+
+#[test]
+fn a_fruit_whose_stem_is_out_of_view_is_brought_where_the_camera_sees_both() {
+    let w = world();
+    let sees = |p: &Point3<f64>| w.camera.sees_arm_point(&(p / 1000.0));
+    let stem = |p: &Point3<f64>| planner().peduncle_rule(p, &level());
+    // Fruit the arms reach from here, in view, their grasp point on the stem out of view: the
+    // upper part of the task-feasible set.
+    let reachable = |p: &Point3<f64>| planner().plan(p, &level(), home()).is_ok();
+    let points = w.map.visible_task_points(40.0);
+    let hidden: Vec<Point3<f64>> = points
+        .iter()
+        .copied()
+        .filter(|p| !sees(&stem(p)))
+        .step_by(7)
+        .filter(|p| reachable(p))
+        .take(3)
+        .collect();
+    assert!(
+        !hidden.is_empty(),
+        "no reachable fruit with its stem out of view"
+    );
+    for fruit in hidden {
+        let ped = stem(&fruit);
+        let p = planner()
+            .stem_view(&fruit, &ped, &level(), home(), &w.camera)
+            .unwrap_or_else(|| panic!("{fruit:?}: no place with its stem in view"));
+        // There, the camera sees the fruit and its stem, and both arms plan in full.
+        let offset = ped - fruit;
+        assert!(sees(&p.fruit_mm) && sees(&(p.fruit_mm + offset)), "{p:?}");
+        assert!(
+            planner()
+                .plan_grasp(&p.fruit_mm, &(p.fruit_mm + offset), &level(), home())
+                .is_ok(),
+            "{p:?}"
+        );
+        // The move brings it there: moving the vehicle by d moves the fruit by -d.
+        let shift = w.mounting.arm_to_body.rotation.inverse() * p.unbounded_body_m * 1e3;
+        assert!((fruit - shift - p.fruit_mm).norm() < 1e-6, "{p:?}");
+        assert!(p.body_m.norm() <= planner().config().max_step_m + 1e-12);
+    }
+    // A stem in view already: no move asked for.
+    let seen = points
+        .iter()
+        .find(|p| sees(&stem(p)) && reachable(p))
+        .expect("a reachable fruit with its stem in view");
+    assert_eq!(
+        planner().stem_view(seen, &stem(seen), &level(), home(), &w.camera),
+        None
+    );
 }
 
 #[test]

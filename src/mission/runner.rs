@@ -12,7 +12,9 @@
 //! perceives and fixes every fruit in local NED, matched to the fruits already seen there.
 //! The closest one the planner can harvest from here is harvested; when none can be, the
 //! vehicle moves (arms stowed) by the planner's suggested displacement for the closest one,
-//! bounded by the mission's and the operator's step limits, settles and looks again. A fruit is
+//! bounded by the mission's and the operator's step limits, settles and looks again. A fruit
+//! whose stem no look has seen is first brought, once, where the camera sees its stem too
+//! ([`crate::plan::Planner::stem_view`]), and so is one that must be moved anyway. A fruit is
 //! skipped, with the reason, when it stays out of reach after `max_repositions` moves, when
 //! moving cannot help, or after `max_attempts` failed harvests. A harvest the sequence
 //! completed counts once the next look no longer sees the fruit on the tree. Budgets (fruits
@@ -136,7 +138,9 @@ pub struct FruitRecord {
     pub seen_s: f64,
     /// Its stem was seen (else the fixer aims by the paper's rule).
     pub stem_seen: bool,
-    /// Reposition moves made towards it.
+    /// The vehicle moved to bring its stem into the camera's view (once at most).
+    pub stem_look: bool,
+    /// Reposition moves made towards it (the stem look not counted).
     pub repositions: u32,
     /// Harvest attempts.
     pub attempts: Vec<Attempt>,
@@ -225,6 +229,8 @@ struct Track {
     peduncle_ned: Point3<f64>,
     /// `peduncle_ned` is where a look saw the stem (not the 100 mm rule).
     stem_seen: bool,
+    /// The vehicle has moved once to bring the stem into view.
+    stem_looked: bool,
     /// Seen in the latest look.
     in_view: bool,
     /// The sequence completed; the next look tells whether it is gone.
@@ -703,6 +709,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                         ned_m: ned.coords.into(),
                         seen_s,
                         stem_seen: f.peduncle_arm_m.is_some(),
+                        stem_look: false,
                         repositions: 0,
                         attempts: Vec::new(),
                         outcome: FruitOutcome::Left(String::new()),
@@ -712,6 +719,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                         ned,
                         peduncle_ned: ped,
                         stem_seen: f.peduncle_arm_m.is_some(),
+                        stem_looked: false,
                         in_view: true,
                         believed_harvested: false,
                         done: false,
@@ -775,12 +783,27 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             let d = |k: usize| mount.to_arm(pose, &tracks[k].ned).coords.norm();
             d(a).total_cmp(&d(b))
         });
+        let camera = &self.crew.pipeline.camera;
         let mut reposition = None;
         for k in order {
             let fruit_mm = mount.to_arm(pose, &tracks[k].ned) * 1000.0;
             let ped_mm = mount.to_arm(pose, &tracks[k].peduncle_ned) * 1000.0;
+            let unseen = !tracks[k].stem_seen;
+            // Brought where its stem is in view, the stem can be seen (on 78 % of fruit,
+            // README Peduncle): the fruit's shape alone misses the jaw about half the time.
+            let see_stem =
+                || planner.stem_view(&fruit_mm, &ped_mm, &pose.attitude, self.crew.homes, camera);
             match planner.plan_grasp(&fruit_mm, &ped_mm, &pose.attitude, self.crew.homes) {
-                Ok(plan) => return Some(StepChoice::Harvest(k, Box::new(plan))),
+                Ok(plan) => {
+                    // Once at most: from there the stem may still not be found.
+                    if unseen && !tracks[k].stem_looked {
+                        if let Some(p) = see_stem() {
+                            tracks[k].stem_looked = true;
+                            return Some(StepChoice::SeeStem(k, p.body_m));
+                        }
+                    }
+                    return Some(StepChoice::Harvest(k, Box::new(plan)));
+                }
                 Err(nf) => {
                     let rec = &mut self.report.fruits[tracks[k].rec];
                     let helps = nf.reposition_body_m.norm() > 1e-3;
@@ -797,7 +820,13 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                             rec.repositions, nf.reason
                         ));
                     } else if reposition.is_none() {
-                        reposition = Some(StepChoice::Reposition(k, nf.reposition_body_m));
+                        // Moving anyway: to where the stem is in view too, if the arms reach
+                        // the fruit there.
+                        let body = unseen
+                            .then(see_stem)
+                            .flatten()
+                            .map_or(nf.reposition_body_m, |p| p.body_m);
+                        reposition = Some(StepChoice::Reposition(k, body));
                     }
                 }
             }
@@ -817,11 +846,22 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         pose: &VehiclePose,
     ) -> Result<(), Stop> {
         match step {
-            StepChoice::Reposition(k, body) => {
+            StepChoice::Reposition(k, body) | StepChoice::SeeStem(k, body) => {
                 self.enter("reposition", Some(station));
                 let rec = &mut self.report.fruits[tracks[k].rec];
-                rec.repositions += 1;
-                let (id, n) = (rec.id, rec.repositions);
+                let (why, what) = if matches!(step, StepChoice::SeeStem(..)) {
+                    rec.stem_look = true;
+                    (
+                        format!("fruit {} stem out of view", rec.id),
+                        "to see it".to_string(),
+                    )
+                } else {
+                    rec.repositions += 1;
+                    (
+                        format!("fruit {} out of reach", rec.id),
+                        format!("move {}", rec.repositions),
+                    )
+                };
                 // Heading only: the body's tilt is the wind's, not a direction to fly.
                 let yaw =
                     UnitQuaternion::from_euler_angles(0.0, 0.0, pose.attitude.euler_angles().2);
@@ -835,7 +875,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                 // Never below the mission's floor.
                 target.z = target.z.min(-self.mission.limits.min_altitude_m);
                 self.say(format!(
-                    "fruit {id} out of reach: moving ({:.2}, {:.2}, {:.2}) m, arms stowed (move {n})",
+                    "{why}: moving ({:.2}, {:.2}, {:.2}) m, arms stowed ({what})",
                     step.x, step.y, step.z
                 ));
                 self.move_to(target, self.heading)
@@ -1004,6 +1044,9 @@ enum StepChoice {
     Harvest(usize, Box<crate::plan::BimanualPlan>),
     /// Move towards track `k` by this displacement (body frame, m).
     Reposition(usize, Vector3<f64>),
+    /// Move by this displacement (body frame, m) to where track `k`'s stem is in view, its
+    /// fruit still in reach.
+    SeeStem(usize, Vector3<f64>),
     /// Back to the station's look point, where every fruit there was first seen.
     Return,
 }

@@ -6,7 +6,8 @@
 //! the arms' current joints. Out: a [`BimanualPlan`] (staging and approach poses, timed joint
 //! trajectories per arm and phase, one schedule on one clock), or [`NotFeasible`]: why, and
 //! the vehicle displacement (body frame, m) that brings the fruit to the nearest of the
-//! deepest task-feasible points nearby.
+//! deepest task-feasible points nearby. Given the camera, [`Planner::stem_view`] finds the
+//! move that brings a fruit whose stem is out of view to where the camera sees it too.
 //!
 //! Geometry: the gripper stages on the fruit centre, the fixer on the peduncle point
 //! `peduncle_offset_mm` up *against gravity* (the up direction in the arm frame is
@@ -45,6 +46,7 @@ pub mod trajectory;
 
 use nalgebra::{Point3, Rotation3, UnitQuaternion, Vector3};
 
+use crate::model::camera::Camera;
 use crate::model::frames::Mounting;
 use crate::model::kinematics::Unreachable;
 use crate::model::robot::{ArmId, Infeasible, Joints, Robot};
@@ -285,6 +287,21 @@ pub struct NotFeasible {
     pub reposition_fruit_mm: Option<Point3<f64>>,
 }
 
+/// A place to bring a fruit to, and the vehicle's move that brings it there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placement {
+    /// Vehicle displacement in the body frame (m), bounded to `max_step_m`.
+    pub body_m: Vector3<f64>,
+    /// The same, unbounded: the whole way.
+    pub unbounded_body_m: Vector3<f64>,
+    /// Where the fruit is in the arm frame after the whole displacement (mm).
+    pub fruit_mm: Point3<f64>,
+}
+
+/// Reposition candidates (nearest first) tried for a plan in full before the nearest is
+/// taken as it is.
+const PLACES_TRIED: usize = 5;
+
 /// The planner for one robot and its workspace map.
 #[derive(Debug, Clone)]
 pub struct Planner<'a> {
@@ -505,6 +522,76 @@ impl<'a> Planner<'a> {
         fruit_mm + self.up_arm(attitude) * self.robot.peduncle_offset_mm
     }
 
+    /// Where to bring the fruit centred at `fruit_mm` so that `camera` sees its stem: the
+    /// fruit and its grasp point on the stem (`peduncle_mm`, both arm frame) in view, at a
+    /// place a reposition would consider and where both arms plan in full. `None` when the
+    /// grasp point is in view already or no such place is within the search radius. From the
+    /// arms' working distance the camera's field ends below the grasp height over the upper
+    /// part of the task-feasible set, and a stem not seen leaves the jaw the fruit's shape to
+    /// aim by (README, Peduncle).
+    pub fn stem_view(
+        &self,
+        fruit_mm: &Point3<f64>,
+        peduncle_mm: &Point3<f64>,
+        attitude: &UnitQuaternion<f64>,
+        current: [Joints; 2],
+        camera: &Camera,
+    ) -> Option<Placement> {
+        let in_view = |p_mm: &Point3<f64>| camera.sees_arm_point(&(p_mm / 1000.0));
+        if in_view(peduncle_mm) {
+            return None;
+        }
+        let up = self.up_arm(attitude);
+        let offset = peduncle_mm - fruit_mm;
+        let (to, plans) = self.place(fruit_mm, &offset, &up, current, |c| {
+            in_view(c) && in_view(&(c + offset))
+        })?;
+        plans.then(|| self.placement(fruit_mm, to))
+    }
+
+    /// The vehicle's move that brings the fruit at `fruit_mm` to `to` (both arm frame, mm).
+    fn placement(&self, fruit_mm: &Point3<f64>, to: Point3<f64>) -> Placement {
+        // The fruit stays put in the world: moving the vehicle by d moves it by -d in the arm frame.
+        let d = self.arm_to_body * (fruit_mm - to) * 1e-3;
+        Placement {
+            body_m: reposition::bounded(d, self.cfg.max_step_m),
+            unbounded_body_m: d,
+            fruit_mm: to,
+        }
+    }
+
+    /// The best place for the fruit at `fruit_mm` among the reposition candidates where
+    /// `keep` holds: the first where both arms plan in full at `up` (with `true`), else the
+    /// best-ranked (with `false`). The map is for level hover and checks staging only.
+    fn place(
+        &self,
+        fruit_mm: &Point3<f64>,
+        peduncle_offset: &Vector3<f64>,
+        up: &Vector3<f64>,
+        current: [Joints; 2],
+        keep: impl Fn(&Point3<f64>) -> bool,
+    ) -> Option<(Point3<f64>, bool)> {
+        let cands: Vec<Point3<f64>> = reposition::candidates(
+            self.map,
+            fruit_mm,
+            self.cfg.reposition_radius_mm,
+            self.cfg.reposition_depth_mm,
+        )
+        .into_iter()
+        .filter(|c| keep(c))
+        .take(PLACES_TRIED)
+        .collect();
+        cands
+            .iter()
+            // The peduncle moves with its fruit.
+            .find(|c| {
+                self.plan_here(c, &(*c + peduncle_offset), up, current)
+                    .is_ok()
+            })
+            .map(|c| (*c, true))
+            .or(cands.first().map(|c| (*c, false)))
+    }
+
     fn not_feasible(
         &self,
         reason: Why,
@@ -522,34 +609,15 @@ impl<'a> Planner<'a> {
         if matches!(reason, Why::Current(..)) || !fruit_mm.iter().all(|v| v.is_finite()) {
             return stay(reason);
         }
-        let cands = reposition::candidates(
-            self.map,
-            fruit_mm,
-            self.cfg.reposition_radius_mm,
-            self.cfg.reposition_depth_mm,
-            5,
-        );
-        // The map is for level hover and checks staging only: take the first place that
-        // plans in full at this attitude, else the best-ranked one.
-        let Some(to) = cands
-            .iter()
-            // The peduncle moves with its fruit.
-            .find(|c| {
-                self.plan_here(c, &(*c + peduncle_offset), up, current)
-                    .is_ok()
-            })
-            .or(cands.first())
-            .copied()
-        else {
+        let Some((to, _)) = self.place(fruit_mm, peduncle_offset, up, current, |_| true) else {
             return stay(reason);
         };
-        // The fruit stays put in the world: moving the vehicle by d moves it by -d in the arm frame.
-        let d = self.arm_to_body * (fruit_mm - to) * 1e-3;
+        let p = self.placement(fruit_mm, to);
         NotFeasible {
             reason,
-            reposition_body_m: reposition::bounded(d, self.cfg.max_step_m),
-            reposition_unbounded_body_m: d,
-            reposition_fruit_mm: Some(to),
+            reposition_body_m: p.body_m,
+            reposition_unbounded_body_m: p.unbounded_body_m,
+            reposition_fruit_mm: Some(p.fruit_mm),
         }
     }
 

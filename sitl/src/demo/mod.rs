@@ -288,6 +288,8 @@ pub struct DemoFruit {
     pub repositions: u32,
     /// The companion saw its stem (else its fixer aimed by the paper's 100 mm rule).
     pub stem_seen: bool,
+    /// The vehicle moved to bring its stem into view.
+    pub stem_look: bool,
     /// First seen (s from the mission's start).
     pub seen_s: f64,
     /// The true fruit `truth` describes ([`WorldFruit::id`]), if the world has any.
@@ -945,6 +947,7 @@ fn summarise(
                 attempts: f.attempts.iter().map(|a| [a.chosen_s, a.home_s]).collect(),
                 repositions: f.repositions,
                 stem_seen: f.stem_seen,
+                stem_look: f.stem_look,
                 seen_s: f.seen_s,
                 truth_id: nearest.map(|(id, _)| *id),
             }

@@ -181,6 +181,7 @@ mod tests {
             attempts,
             repositions: 1,
             stem_seen: true,
+            stem_look: false,
             seen_s: 10.0 + f64::from(id),
             truth_id: Some(truth_id),
         }
