@@ -69,6 +69,17 @@ fn main_job_demo_flies_the_demo_mission_and_reports() {
         .map(|f| f["station"].as_u64().unwrap())
         .collect();
     assert_eq!(stations.len(), 2, "{summary}");
+    // No station gave more fruit than its own budget (mission/demo.yaml: 3 each, 6 in all).
+    for (i, st) in summary["stations"].as_array().unwrap().iter().enumerate() {
+        let here = summary["fruits"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|f| f["station"] == i && f["companion"] == "harvested")
+            .count() as u64;
+        let cap = st["max_fruits"].as_u64().unwrap();
+        assert!(here <= cap, "station {i}: {here} harvested, budget {cap}");
+    }
     let recs = read_tlog(&dir.join("logs/demo/companion.tlog"));
     assert!(recs.iter().any(|r| is_heartbeat_from(r, 191)));
 }

@@ -591,7 +591,8 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             }
             match self.next_step(&mut tracks, &pose, &st.hover_ned_m()) {
                 Some(step) => {
-                    if let Err(s) = self.carry_out(i, step, &mut tracks, &pose) {
+                    if let Err(s) = self.carry_out(i, step, &mut tracks, &pose, &mut harvested_here)
+                    {
                         break Err(s);
                     }
                 }
@@ -844,6 +845,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         step: StepChoice,
         tracks: &mut [Track],
         pose: &VehiclePose,
+        harvested_here: &mut u32,
     ) -> Result<(), Stop> {
         match step {
             StepChoice::Reposition(k, body) | StepChoice::SeeStem(k, body) => {
@@ -880,7 +882,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                 ));
                 self.move_to(target, self.heading)
             }
-            StepChoice::Harvest(k, plan) => self.harvest(station, k, *plan, tracks),
+            StepChoice::Harvest(k, plan) => self.harvest(station, k, *plan, tracks, harvested_here),
             StepChoice::Return => {
                 self.enter("reposition", Some(station));
                 let look_point = self.mission.stations[station].hover_ned_m();
@@ -896,6 +898,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         k: usize,
         plan: crate::plan::BimanualPlan,
         tracks: &mut [Track],
+        harvested_here: &mut u32,
     ) -> Result<(), Stop> {
         self.enter("harvest", Some(station));
         let link = self.crew.link;
@@ -971,8 +974,11 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         }
         match outcome {
             Outcome::Completed => {
+                // Counted for the mission and the station now; the next look takes it back
+                // if the fruit is still on the tree.
                 tracks[k].believed_harvested = true;
                 self.report.harvested += 1;
+                *harvested_here += 1;
                 self.counters();
             }
             _ => {
