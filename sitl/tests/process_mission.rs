@@ -62,18 +62,15 @@ fn main_job_demo_flies_the_demo_mission_and_reports() {
     );
     assert_eq!(summary["safety_violations"], 0);
     // Both stations were worked: fruit seen at each.
-    let stations: std::collections::BTreeSet<u64> = summary["fruits"]
-        .as_array()
-        .unwrap()
+    let fruits = summary["fruits"].as_array().unwrap();
+    let stations: std::collections::BTreeSet<u64> = fruits
         .iter()
         .map(|f| f["station"].as_u64().unwrap())
         .collect();
     assert_eq!(stations.len(), 2, "{summary}");
     // No station gave more fruit than its own budget (mission/demo.yaml: 3 each, 6 in all).
     for (i, st) in summary["stations"].as_array().unwrap().iter().enumerate() {
-        let here = summary["fruits"]
-            .as_array()
-            .unwrap()
+        let here = fruits
             .iter()
             .filter(|f| f["station"] == i && f["companion"] == "harvested")
             .count() as u64;

@@ -577,7 +577,6 @@ impl<'a> Planner<'a> {
             self.cfg.reposition_radius_mm,
             self.cfg.reposition_depth_mm,
         )
-        .into_iter()
         .filter(|c| keep(c))
         .take(PLACES_TRIED)
         .collect();

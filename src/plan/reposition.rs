@@ -11,13 +11,13 @@ use crate::model::workspace::{flags, WorkspaceMap};
 /// Candidate fruit positions (mm, arm frame), best first: voxels within `radius_mm` of
 /// `fruit_mm` at least `want_depth_mm` deep (or as deep as any there is within the radius,
 /// if shallower), nearest first. Falls back to the deepest voxels of the whole map when none
-/// is within the radius.
+/// is within the radius. Lazily past the sort: callers take the first few that suit them.
 pub(crate) fn candidates(
     map: &WorkspaceMap,
     fruit_mm: &Point3<f64>,
     radius_mm: f64,
     want_depth_mm: f64,
-) -> Vec<Point3<f64>> {
+) -> impl Iterator<Item = Point3<f64>> {
     // Only the voxels in the box around the search sphere can be within it (one voxel more
     // each way, so that rounding never leaves one out).
     let (origin, res) = (map.center(0, 0, 0), map.resolution_mm());
@@ -46,7 +46,7 @@ pub(crate) fn candidates(
         .map(|(p, _)| (p, (p - fruit_mm).norm()))
         .collect();
     deep.sort_by(|a, b| a.1.total_cmp(&b.1));
-    deep.into_iter().map(|c| c.0).collect()
+    deep.into_iter().map(|c| c.0)
 }
 
 /// Task-feasible voxel centres with their depth (mm) among the voxels with indices in `box_`
