@@ -326,9 +326,16 @@ impl Arm {
         self.inflated_shape(q, 0.0)
     }
 
-    /// Collision shapes of the arm at `q` with every part inflated by `margin_mm` (the swept
-    /// check's bound). Built without allocating: the planner builds thousands per plan.
+    /// Collision shapes of the arm at `q` with every part inflated by `margin_mm`.
     pub fn inflated_shape(&self, q: &[f64], margin_mm: f64) -> ArmShape {
+        self.inflated_parts(q, &[margin_mm; MAX_JOINTS + 1])
+    }
+
+    /// Collision shapes of the arm at `q` with each part inflated by its own margin (mm): link
+    /// `k` (from joint origin `k` to `k + 1`) by `margins_mm[k]`, the end-effector by
+    /// `margins_mm[dof]` (the swept check's per-part motion bound: links near the base move
+    /// less). Built without allocating: the planner builds thousands per plan.
+    pub fn inflated_parts(&self, q: &[f64], margins_mm: &[f64; MAX_JOINTS + 1]) -> ArmShape {
         let mut points = [Point3::origin(); MAX_JOINTS + 1];
         let n = with_chain!(self, q, |c, a| {
             points[0] = Point3::from(c.base);
@@ -338,10 +345,14 @@ impl Arm {
             a.len()
         });
         let mut radii = [0.0; MAX_JOINTS];
-        for (r, l) in radii.iter_mut().zip(&self.link_radii) {
-            *r = l + margin_mm;
+        for ((r, l), m) in radii.iter_mut().zip(&self.link_radii).zip(margins_mm) {
+            *r = l + m;
         }
-        ArmShape::new(&points[..=n], &radii[..n], self.ee_radius_mm + margin_mm)
+        ArmShape::new(
+            &points[..=n],
+            &radii[..n],
+            self.ee_radius_mm + margins_mm[n],
+        )
     }
 
     /// The best in-limit configuration that `accept` takes (gripper: largest joint-limit

@@ -1,15 +1,19 @@
 //! Collision checking along whole trajectories, both arms on one clock.
 //!
 //! The bound: on a straight joint-space segment a point of the arm moves at most
-//! `D = sum_i |dq_i| * rho_i`, where `rho_i` bounds the distance of any point of the arm
-//! beyond joint `i` from that joint's axis (the link lengths from joint `i` outward, which DH
-//! fixes, plus the largest radius). So over a time interval whose motion bound is `D`, every
-//! point of the arm stays within `D / 2` of where it is at the interval's middle: the arm
-//! inflated by `D / 2` at the middle time contains everything it sweeps. Each interval is
-//! checked that way (both arms inflated by their own `D / 2`, against the chassis and each
-//! other); intervals start with `D <= step_mm` and are halved where the inflated check
-//! touches something, until `D <= floor_mm`, where a remaining touch counts as a collision.
-//! Nothing between samples is missed, and the check is conservative by at most `floor_mm / 2`.
+//! `D = sum_i |dq_i| * rho_i`, where `rho_i` bounds the distance of the point from joint
+//! `i`'s axis. Per part: link `k` (joint origin `k` to `k + 1`) moves with joints `0..=k`
+//! only, and its points lie within the link lengths from joint `i` out to `k` (which DH fixes)
+//! plus its radius of that joint's axis; the end-effector within all of them plus its radius.
+//! So over a time interval every point of part `k` stays within `D_k / 2` of where it is at
+//! the interval's middle: each part inflated by its own `D_k / 2` at the middle time contains
+//! everything it sweeps. (One bound for the whole arm, the tip's, inflated the first link,
+//! which hardly moves, into the mounting column beside it: half of a plan's intervals were
+//! halvings for that.) Each interval is checked that way (both arms, against the chassis and
+//! each other); intervals start with `max_k D_k <= step_mm` and are halved where the inflated
+//! check touches something, until `max_k D_k <= floor_mm`, where a remaining touch counts as
+//! a collision. Nothing between samples is missed, and the check is conservative by at most
+//! `floor_mm / 2`.
 //!
 //! Every shape is inflated by `clearance_mm` on top: an arm never follows its planned path
 //! exactly (servo positions are whole units of 0.24 deg, real servos lag and flex), and a
@@ -50,12 +54,15 @@ impl std::fmt::Display for Contact {
     }
 }
 
+/// Lever-arm bounds of one arm: `[part][joint]` (mm), links first, the end-effector last.
+type Levers = [[f64; MAX_JOINTS]; MAX_JOINTS + 1];
+
 /// The swept-volume checker for one robot.
 #[derive(Debug, Clone)]
 pub(crate) struct Sweep<'a> {
     robot: &'a Robot,
-    /// Per arm, per joint: lever arm bound `rho_i` (mm).
-    rho: [[f64; MAX_JOINTS]; 2],
+    /// Per arm: lever arm bound `rho_i` (mm) of each part about each joint's axis.
+    rho: [Levers; 2],
     step_mm: f64,
     floor_mm: f64,
     /// Kept between each arm and everything else (mm).
@@ -70,13 +77,19 @@ impl<'a> Sweep<'a> {
             // gives the link lengths.
             let pts = arm.joint_points(&arm.home());
             let len: Vec<f64> = pts.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
-            let radius = arm
-                .link_radii_mm()
-                .iter()
-                .fold(arm.end_effector_radius_mm(), |a, &b| a.max(b));
-            let mut rho = [0.0; MAX_JOINTS];
-            for i in 0..len.len() {
-                rho[i] = len[i..].iter().sum::<f64>() + radius;
+            let n = len.len();
+            let radii = arm.link_radii_mm();
+            let mut rho = [[0.0; MAX_JOINTS]; MAX_JOINTS + 1];
+            for (k, part) in rho.iter_mut().enumerate().take(n + 1) {
+                // Link k ends at joint origin k + 1; the end-effector sits on the last one.
+                let (last, radius) = if k < n {
+                    (k, radii[k])
+                } else {
+                    (n - 1, arm.end_effector_radius_mm())
+                };
+                for (i, r) in part.iter_mut().enumerate().take(last + 1) {
+                    *r = len[i..=last].iter().sum::<f64>() + radius;
+                }
             }
             rho
         });
@@ -89,14 +102,35 @@ impl<'a> Sweep<'a> {
         }
     }
 
-    /// Motion bound `D` (mm) of arm `id` between two configurations.
+    /// Motion bound `D_k` (mm) of each part of arm `id` between two configurations.
+    fn part_motion_mm(&self, id: ArmId, a: &[f64], b: &[f64]) -> [f64; MAX_JOINTS + 1] {
+        self.rho[id as usize].map(|part| {
+            a.iter()
+                .zip(b)
+                .zip(part)
+                .map(|((x, y), r)| (x - y).abs() * r)
+                .sum()
+        })
+    }
+
+    /// Motion bound `D` (mm) of arm `id` between two configurations: the largest of its parts'.
     pub(crate) fn motion_mm(&self, id: ArmId, a: &[f64], b: &[f64]) -> f64 {
-        let rho = &self.rho[id as usize];
-        a.iter()
-            .zip(b)
-            .zip(rho)
-            .map(|((x, y), r)| (x - y).abs() * r)
-            .sum()
+        self.part_motion_mm(id, a, b)
+            .into_iter()
+            .fold(0.0, f64::max)
+    }
+
+    /// Arm `id` at the middle of the straight joint path `a` -> `b`, each part inflated by
+    /// half its motion bound and the clearance: it contains all the arm sweeps on the way.
+    /// With the largest part's bound.
+    fn swept(&self, id: ArmId, a: &Joints, b: &Joints) -> (ArmShape, f64) {
+        let d = self.part_motion_mm(id, a, b);
+        let margins = d.map(|dk| dk / 2.0 + self.clearance_mm);
+        let shape = self
+            .robot
+            .arm(id)
+            .inflated_parts(&lerp(a, b, 0.5), &margins);
+        (shape, d.into_iter().fold(0.0, f64::max))
     }
 
     /// Arm `id` at `q` with every part inflated by `margin_mm` and the clearance.
@@ -135,13 +169,8 @@ impl<'a> Sweep<'a> {
     pub(crate) fn clear_alone(&self, id: ArmId, a: &Joints, b: &Joints) -> bool {
         let d = self.motion_mm(id, a, b);
         let n = (d / self.step_mm).ceil().max(1.0) as usize;
-        let hits = |q: &Joints, m: f64| {
-            self.robot
-                .collision
-                .arm_vs_chassis(&self.shape(id, q, m))
-                .is_some()
-        };
-        if hits(a, 0.0) || hits(b, 0.0) {
+        let hits = |s: &ArmShape| self.robot.collision.arm_vs_chassis(s).is_some();
+        if hits(&self.shape(id, a, 0.0)) || hits(&self.shape(id, b, 0.0)) {
             return false;
         }
         let mut stack: Vec<(Joints, Joints)> = (0..n)
@@ -151,14 +180,14 @@ impl<'a> Sweep<'a> {
             })
             .collect();
         while let Some((x, y)) = stack.pop() {
-            let d = self.motion_mm(id, &x, &y);
-            let m = lerp(&x, &y, 0.5);
-            if !hits(&m, d / 2.0) {
+            let (shape, d) = self.swept(id, &x, &y);
+            if !hits(&shape) {
                 continue;
             }
             if d <= self.floor_mm {
                 return false;
             }
+            let m = lerp(&x, &y, 0.5);
             stack.push((x, m));
             stack.push((m, y));
         }
@@ -257,30 +286,30 @@ impl<'a> Sweep<'a> {
         f: [Joints; 2],
         passed: [bool; 2],
     ) -> Result<(), Hit> {
-        let dg = self.motion_mm(ArmId::Gripper, &g[0], &g[1]);
-        let df = self.motion_mm(ArmId::Fixer, &f[0], &f[1]);
         let (gm, fm) = (lerp(&g[0], &g[1], 0.5), lerp(&f[0], &f[1], 0.5));
+        // The moving arms' shapes are built in place (a standing arm's is given).
+        let (built_g, built_f);
+        let (sg, dg) = match &still[0] {
+            Some(s) => (s, 0.0),
+            None => {
+                let (s, d) = self.swept(ArmId::Gripper, &g[0], &g[1]);
+                built_g = s;
+                (&built_g, d)
+            }
+        };
+        let (sf, df) = match &still[1] {
+            Some(s) => (s, 0.0),
+            None => {
+                let (s, d) = self.swept(ArmId::Fixer, &f[0], &f[1]);
+                built_f = s;
+                (&built_f, d)
+            }
+        };
         let unknown = |k: &Range<f64>| !(k.start <= t[0] && t[1] <= k.end);
         let chassis = [
             dg > 0.0 && unknown(&known[0]) && !passed[0],
             df > 0.0 && unknown(&known[1]) && !passed[1],
         ];
-        // The moving arms' shapes are built in place (a standing arm's is given).
-        let (built_g, built_f);
-        let sg = match &still[0] {
-            Some(s) => s,
-            None => {
-                built_g = self.shape(ArmId::Gripper, &gm, dg / 2.0);
-                &built_g
-            }
-        };
-        let sf = match &still[1] {
-            Some(s) => s,
-            None => {
-                built_f = self.shape(ArmId::Fixer, &fm, df / 2.0);
-                &built_f
-            }
-        };
         let Some(what) = self.touch([sg, sf], chassis) else {
             return Ok(());
         };
@@ -302,9 +331,10 @@ impl<'a> Sweep<'a> {
 mod tests {
     use super::*;
     use crate::config::Config;
+    use nalgebra::{center, Point3};
 
     #[test]
-    fn the_motion_bound_covers_every_joint_origins_displacement() {
+    fn each_parts_motion_bound_covers_the_path_its_points_travel() {
         let robot = Robot::from_config(&Config::builtin().unwrap(), "builtin").unwrap();
         let sweep = Sweep::new(&robot, 16.0, 0.5, 0.0);
         // A fixed spread of joint pairs over the limits (no randomness needed).
@@ -312,15 +342,41 @@ mod tests {
             let s = |i: usize| ((k * 7 + i * 13) % 19) as f64 / 18.0 * 3.0 - 1.5;
             for id in ArmId::ALL {
                 let arm = robot.arm(id);
-                let a: Vec<f64> = (0..arm.dof()).map(s).collect();
-                let b: Vec<f64> = (0..arm.dof()).map(|i| s(i + 5)).collect();
-                let bound = sweep.motion_mm(id, &a, &b);
-                let (pa, pb) = (arm.joint_points(&a), arm.joint_points(&b));
-                for (x, y) in pa.iter().zip(&pb) {
-                    assert!((x - y).norm() <= bound + 1e-9, "{id:?} {a:?} {b:?}");
+                let n = arm.dof();
+                let a = Joints::from_slice(&(0..n).map(s).collect::<Vec<_>>()).unwrap();
+                let b = Joints::from_slice(&(0..n).map(|i| s(i + 5)).collect::<Vec<_>>()).unwrap();
+                let bound = sweep.part_motion_mm(id, &a, &b);
+                // Each joint origin and each link's middle, along the path in 64 steps.
+                let poses: Vec<Vec<Point3<f64>>> = (0..=64)
+                    .map(|t| {
+                        let p = arm.joint_points(&lerp(&a, &b, f64::from(t) / 64.0));
+                        let mids: Vec<_> = p.windows(2).map(|w| center(&w[0], &w[1])).collect();
+                        p.into_iter().chain(mids).collect()
+                    })
+                    .collect();
+                let travel = |j: usize| -> f64 {
+                    poses.windows(2).map(|w| (w[1][j] - w[0][j]).norm()).sum()
+                };
+                for (part, d) in bound.iter().enumerate().take(n) {
+                    // Link `part`: its two ends and its middle.
+                    for j in [part, part + 1, n + 1 + part] {
+                        assert!(travel(j) <= d + 1e-6, "{id:?} link {part}: {a:?} {b:?}");
+                    }
                 }
+                assert!(travel(n) <= bound[n] + 1e-6, "{id:?} tip: {a:?} {b:?}");
+                assert_eq!(
+                    sweep.motion_mm(id, &a, &b),
+                    bound.into_iter().fold(0.0, f64::max)
+                );
             }
         }
+        // The first link of an arm swinging about its first joint moves less than its tip.
+        let arm = robot.arm(ArmId::Gripper);
+        let home = arm.home();
+        let mut swung = home.to_vec();
+        swung[0] += 0.5;
+        let d = sweep.part_motion_mm(ArmId::Gripper, &home, &swung);
+        assert!(d[0] < 0.5 * d[arm.dof()], "{d:?}");
     }
 
     #[test]
