@@ -965,3 +965,74 @@ fn the_fixer_moves_in_only_where_the_gripper_could_then_reach_the_fruit_from_the
     }
     assert!(refused > 0);
 }
+
+#[test]
+fn on_a_drifting_vehicle_the_jaw_is_aimed_where_the_stem_will_be_when_it_closes() {
+    use avoharvest::estimate::state::VehiclePose;
+    use avoharvest::harvest::aloft::Target;
+    use nalgebra::Point3;
+    let v = avoharvest::load_validated(None, None).unwrap();
+    let mounting = avoharvest::model::frames::Mounting::new(&v.config.mounting);
+    let planner =
+        Planner::new(&v.robot, &v.workspace, &mounting, PlannerConfig::default()).unwrap();
+    let plan = &model().plan;
+    let pose = VehiclePose {
+        attitude: UnitQuaternion::from_euler_angles(0.01, -0.02, 0.3),
+        ned_m: Vector3::new(0.0, 0.0, -3.0),
+    };
+    let to_ned = |p: &Point3<f64>| mounting.to_ned(&pose, &(p / 1e3));
+    let target = Target {
+        fruit_ned: to_ned(&plan.gripper.staging_mm),
+        peduncle_ned: to_ned(&plan.peduncle_mm),
+    };
+    // Each arm waits at its approach pose, the gripper with the jaw holding.
+    let standing = |arm| match arm {
+        ArmId::Fixer => [plan.gripper.approach, plan.fixer.approach],
+        ArmId::Gripper => [plan.gripper.approach, plan.fixer.staging],
+    };
+    let close_s = 0.3;
+    let moving = |arm, vel: &Vector3<f64>| {
+        target
+            .correct_moving(
+                &planner,
+                &mounting,
+                &pose,
+                vel,
+                close_s,
+                arm,
+                plan,
+                standing(arm),
+            )
+            .unwrap()
+    };
+    let still = Vector3::zeros();
+    let drift = Vector3::new(0.04, -0.03, 0.01);
+    // Held still, nothing to lead: the correction at the pose.
+    for arm in ArmId::ALL {
+        let at_pose = target
+            .correct(&planner, &mounting, &pose, arm, plan, standing(arm))
+            .unwrap();
+        assert_eq!(moving(arm, &still), at_pose);
+    }
+    // Drifting at 5 cm/s: the jaw stages where the grasp point will be in the arm frame once
+    // it has moved in and closed, not where it is now.
+    let led = moving(ArmId::Fixer, &drift);
+    let now = moving(ArmId::Fixer, &still);
+    let lead_s = led.stage.duration_s() + close_s;
+    let then = mounting.to_arm(&pose.ahead(&drift, lead_s), &target.peduncle_ned) * 1e3;
+    assert!(
+        (led.staging_mm - then).norm() < 1.0,
+        "{:?} vs {then:?}",
+        led.staging_mm
+    );
+    let shift = (led.staging_mm - now.staging_mm).norm();
+    assert!(
+        (shift - drift.norm() * 1e3 * lead_s).abs() < 1.0 && shift > 20.0,
+        "{shift} mm over {lead_s} s"
+    );
+    // The gripper's fruit hangs from the jaw: no lead.
+    assert_eq!(
+        moving(ArmId::Gripper, &drift),
+        moving(ArmId::Gripper, &still)
+    );
+}

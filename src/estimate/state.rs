@@ -92,6 +92,18 @@ pub struct VehiclePose {
     pub ned_m: Vector3<f64>,
 }
 
+impl VehiclePose {
+    /// The pose `dt_s` later for a vehicle moving on at `vel_mps` (local NED), its attitude
+    /// held: over the second an arm takes to move in, a hovering vehicle's drift carries it
+    /// centimetres, its attitude a fraction of a degree.
+    pub fn ahead(&self, vel_mps: &Vector3<f64>, dt_s: f64) -> Self {
+        Self {
+            attitude: self.attitude,
+            ned_m: self.ned_m + vel_mps * dt_s,
+        }
+    }
+}
+
 /// Something that can be interpolated between two samples.
 trait Sample: Copy {
     const NAME: &'static str;

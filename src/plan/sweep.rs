@@ -3,8 +3,9 @@
 //! The bound: on a straight joint-space segment a point of the arm moves at most
 //! `D = sum_i |dq_i| * rho_i`, where `rho_i` bounds the distance of the point from joint
 //! `i`'s axis. Per part: link `k` (joint origin `k` to `k + 1`) moves with joints `0..=k`
-//! only, and its points lie within the link lengths from joint `i` out to `k` (which DH fixes)
-//! plus its radius of that joint's axis; the end-effector within all of them plus its radius.
+//! only, and its points lie no farther from joint `i`'s axis than the link lengths from `i`
+//! out to `k` (which DH fixes) plus its radius; the end-effector's, than all the lengths from
+//! `i` out plus its radius.
 //! So over a time interval every point of part `k` stays within `D_k / 2` of where it is at
 //! the interval's middle: each part inflated by its own `D_k / 2` at the middle time contains
 //! everything it sweeps. (One bound for the whole arm, the tip's, inflated the first link,
