@@ -121,16 +121,13 @@ impl<'a> Sweep<'a> {
             .fold(0.0, f64::max)
     }
 
-    /// Arm `id` at the middle of the straight joint path `a` -> `b`, each part inflated by
-    /// half its motion bound and the clearance: it contains all the arm sweeps on the way.
-    /// With the largest part's bound.
-    fn swept(&self, id: ArmId, a: &Joints, b: &Joints) -> (ArmShape, f64) {
+    /// Arm `id` at `mid`, the middle of the straight joint path `a` -> `b` (the caller halves
+    /// the path there too), each part inflated by half its motion bound and the clearance: it
+    /// contains all the arm sweeps on the way. With the largest part's bound.
+    fn swept(&self, id: ArmId, a: &Joints, mid: &Joints, b: &Joints) -> (ArmShape, f64) {
         let d = self.part_motion_mm(id, a, b);
         let margins = d.map(|dk| dk / 2.0 + self.clearance_mm);
-        let shape = self
-            .robot
-            .arm(id)
-            .inflated_parts(&lerp(a, b, 0.5), &margins);
+        let shape = self.robot.arm(id).inflated_parts(mid, &margins);
         (shape, d.into_iter().fold(0.0, f64::max))
     }
 
@@ -181,14 +178,14 @@ impl<'a> Sweep<'a> {
             })
             .collect();
         while let Some((x, y)) = stack.pop() {
-            let (shape, d) = self.swept(id, &x, &y);
+            let m = lerp(&x, &y, 0.5);
+            let (shape, d) = self.swept(id, &x, &m, &y);
             if !hits(&shape) {
                 continue;
             }
             if d <= self.floor_mm {
                 return false;
             }
-            let m = lerp(&x, &y, 0.5);
             stack.push((x, m));
             stack.push((m, y));
         }
@@ -293,7 +290,7 @@ impl<'a> Sweep<'a> {
         let (sg, dg) = match &still[0] {
             Some(s) => (s, 0.0),
             None => {
-                let (s, d) = self.swept(ArmId::Gripper, &g[0], &g[1]);
+                let (s, d) = self.swept(ArmId::Gripper, &g[0], &gm, &g[1]);
                 built_g = s;
                 (&built_g, d)
             }
@@ -301,7 +298,7 @@ impl<'a> Sweep<'a> {
         let (sf, df) = match &still[1] {
             Some(s) => (s, 0.0),
             None => {
-                let (s, d) = self.swept(ArmId::Fixer, &f[0], &f[1]);
+                let (s, d) = self.swept(ArmId::Fixer, &f[0], &fm, &f[1]);
                 built_f = s;
                 (&built_f, d)
             }
