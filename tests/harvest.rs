@@ -913,10 +913,23 @@ fn once_the_jaw_holds_the_gripper_aims_below_the_jaw_however_the_vehicle_drifted
     }
 }
 
+/// The fruit and its grasp point where the model plan has them, as perception would have put
+/// them in local NED with the vehicle at `pose`.
+fn planned_target(
+    mounting: &avoharvest::model::frames::Mounting,
+    pose: &avoharvest::estimate::state::VehiclePose,
+) -> avoharvest::harvest::aloft::Target {
+    let plan = &model().plan;
+    let to_ned = |p: &nalgebra::Point3<f64>| mounting.to_ned(pose, &(p / 1e3));
+    avoharvest::harvest::aloft::Target {
+        fruit_ned: to_ned(&plan.gripper.staging_mm),
+        peduncle_ned: to_ned(&plan.peduncle_mm),
+    }
+}
+
 #[test]
 fn the_fixer_moves_in_only_where_the_gripper_could_then_reach_the_fruit_from_the_jaw() {
     use avoharvest::estimate::state::VehiclePose;
-    use avoharvest::harvest::aloft::Target;
     use nalgebra::Point3;
     let v = avoharvest::load_validated(None, None).unwrap();
     let mounting = avoharvest::model::frames::Mounting::new(&v.config.mounting);
@@ -927,11 +940,7 @@ fn the_fixer_moves_in_only_where_the_gripper_could_then_reach_the_fruit_from_the
         attitude: UnitQuaternion::identity(),
         ned_m: Vector3::new(0.0, 0.0, -3.0),
     };
-    let to_ned = |p: &Point3<f64>| mounting.to_ned(&planned, &(p / 1e3));
-    let target = Target {
-        fruit_ned: to_ned(&plan.gripper.staging_mm),
-        peduncle_ned: to_ned(&plan.peduncle_mm),
-    };
+    let target = planned_target(&mounting, &planned);
     let standing = [plan.gripper.approach, plan.fixer.approach];
     let correct = |pose: &VehiclePose| {
         target.correct(&planner, &mounting, pose, ArmId::Fixer, plan, standing)
@@ -969,8 +978,6 @@ fn the_fixer_moves_in_only_where_the_gripper_could_then_reach_the_fruit_from_the
 #[test]
 fn on_a_drifting_vehicle_the_jaw_is_aimed_where_the_stem_will_be_when_it_closes() {
     use avoharvest::estimate::state::VehiclePose;
-    use avoharvest::harvest::aloft::Target;
-    use nalgebra::Point3;
     let v = avoharvest::load_validated(None, None).unwrap();
     let mounting = avoharvest::model::frames::Mounting::new(&v.config.mounting);
     let planner =
@@ -980,11 +987,7 @@ fn on_a_drifting_vehicle_the_jaw_is_aimed_where_the_stem_will_be_when_it_closes(
         attitude: UnitQuaternion::from_euler_angles(0.01, -0.02, 0.3),
         ned_m: Vector3::new(0.0, 0.0, -3.0),
     };
-    let to_ned = |p: &Point3<f64>| mounting.to_ned(&pose, &(p / 1e3));
-    let target = Target {
-        fruit_ned: to_ned(&plan.gripper.staging_mm),
-        peduncle_ned: to_ned(&plan.peduncle_mm),
-    };
+    let target = planned_target(&mounting, &pose);
     // Each arm waits at its approach pose, the gripper with the jaw holding.
     let standing = |arm| match arm {
         ArmId::Fixer => [plan.gripper.approach, plan.fixer.approach],
