@@ -29,6 +29,10 @@ arms:
     end_effector_radius_mm: 30  # jaw around the peduncle
     home_deg: [-85, 0, -85, 0]  # folded back on the left side
   peduncle_offset_mm: 100       # peduncle grasp point above the fruit centre (paper)
+  # The longest fruit (as measured) the gripper is sent for: the iris opens 110 mm
+  # (2 x end_effector_radius_mm) and side-on a fruit must pass through it lengthwise, with
+  # the aim's few millimetres of error on each side. Longer ones are skipped, and said so.
+  fruit_max_mm: 100
   # Fixer redundancy (4 joints for a 3D point): maximise
   #   margin_weight * smallest joint-limit margin [rad] - approach_weight * |approach . up|
   # i.e. jaws that approach the hanging peduncle horizontally, far from the joint limits.
@@ -160,7 +164,9 @@ harvest:
     close_accept: 0.5           # a closing tool counts as closed past this share of its stroke
     joint_tolerance_deg: 2.0    # an arm phase is reached when every joint is this close
     waypoint_tolerance_deg: 1.0 # inside a phase, the next segment waits for the arm to be this close to its waypoint
-    tool_tolerance_deg: 3.0     # a tool step is reached this close to an opening or twist goal
+    # A tool step is reached this close to an opening or twist goal; a closing read back
+    # this close to its goal closed on nothing (the jaw missed, the iris is empty) and fails.
+    tool_tolerance_deg: 3.0
     settle_s: 0.6               # s, allowed after a step's nominal end for its read-back to agree
     reach_wait_s: 3.0           # s, a refused correction is asked again this long (a hover wanders back)
     # Correct each arm's move in from the latest vehicle pose just before it moves in

@@ -38,6 +38,10 @@ arms:
     end_effector_radius_mm: 30  # jaw around the peduncle
     home_deg: [-85, 0, -85, 0]  # folded back on the left side
   peduncle_offset_mm: 100       # peduncle grasp point above the fruit centre (paper)
+  # The longest fruit (as measured) the gripper is sent for: the iris opens 110 mm
+  # (2 x end_effector_radius_mm) and side-on a fruit must pass through it lengthwise, with
+  # the aim's few millimetres of error on each side. Longer ones are skipped, and said so.
+  fruit_max_mm: 100
   # Fixer redundancy (4 joints for a 3D point): maximise
   #   margin_weight * smallest joint-limit margin [rad] - approach_weight * |approach . up|
   # i.e. jaws that approach the hanging peduncle horizontally, far from the joint limits.

@@ -66,7 +66,8 @@ fn idx(a: ArmId) -> usize {
     }
 }
 
-/// Servos that move linearly to each commanded goal in the commanded time.
+/// Servos that move linearly to each commanded goal in the commanded time; a closing jaw or
+/// iris stops at [`HELD_SHARE`] of its goal on what it holds (unless it closes on nothing).
 struct Arms {
     from: [Joints; 2],
     to: [Joints; 2],
@@ -94,7 +95,12 @@ struct Arms {
     refuse: usize,
     /// The operator aborts at this time (s).
     abort_at_s: Option<f64>,
+    /// This tool closes on nothing: its whole stroke (the jaw missed, the iris is empty).
+    empty: Option<Tool>,
 }
+
+/// Where a tool closing on a peduncle or a fruit stops, as a share of its goal.
+const HELD_SHARE: f64 = 0.9;
 
 impl Arms {
     fn new(home: [Joints; 2]) -> Self {
@@ -114,6 +120,7 @@ impl Arms {
             corrections: VecDeque::new(),
             refuse: 0,
             abort_at_s: None,
+            empty: None,
         }
     }
 
@@ -216,7 +223,9 @@ fn run_with(
                     None
                 }
                 Action::MoveTool { tool, deg, .. } => {
-                    arms.tools.insert(tool, deg);
+                    let holds = tool != Tool::Wrist && deg > 0.0 && arms.empty != Some(tool);
+                    arms.tools
+                        .insert(tool, if holds { HELD_SHARE * deg } else { deg });
                     None
                 }
                 Action::ReadArm(arm) => {
@@ -587,6 +596,53 @@ fn a_stalled_servo_fails_the_step_naming_the_joint_and_the_arms_still_stow() {
         }
         o => panic!("{o:?}"),
     }
+    assert_home(&r);
+}
+
+/// Whether `r` commanded `tool` to a positive angle at or after `after_s`.
+fn tool_moved_to_positive(r: &Run, tool: Tool, after_s: f64) -> bool {
+    r.actions.iter().any(|(t, a)| {
+        *t >= after_s
+            && matches!(a, Action::MoveTool { tool: x, deg, .. } if *x == tool && *deg > 0.0)
+    })
+}
+
+#[test]
+fn a_jaw_that_closes_on_nothing_fails_before_the_gripper_moves_in() {
+    let mut arms = Arms::new(model().home);
+    arms.empty = Some(Tool::Jaw);
+    let r = run(SequenceConfig::default(), arms, None);
+    match &r.outcome {
+        Outcome::Failed { why, stowed: true } => {
+            assert!(why.starts_with("Jaw closed on nothing"), "{why}");
+            assert!(why.contains("50 deg"), "{why}");
+        }
+        o => panic!("{o:?}"),
+    }
+    assert!(
+        !r.steps.iter().any(|(_, s)| s == "gripper Stage"),
+        "{:?}",
+        r.steps
+    );
+    assert!(!tool_moved_to_positive(&r, Tool::Fingers, 0.0));
+    assert_home(&r);
+}
+
+#[test]
+fn an_iris_that_closes_on_nothing_fails_before_the_twist_and_carries_nothing_to_the_deposit() {
+    let mut arms = Arms::new(model().home);
+    arms.empty = Some(Tool::Fingers);
+    let r = run(SequenceConfig::default(), arms, None);
+    match &r.outcome {
+        Outcome::Failed { why, stowed: true } => {
+            assert!(why.starts_with("Fingers closed on nothing"), "{why}");
+        }
+        o => panic!("{o:?}"),
+    }
+    let names: Vec<&str> = r.steps.iter().map(|(_, s)| s.as_str()).collect();
+    assert!(names.contains(&"Fingers to 80 deg"), "{names:?}");
+    assert!(!names.contains(&"gripper Deposit"), "{names:?}");
+    assert!(!tool_moved_to_positive(&r, Tool::Wrist, 0.0), "no twist");
     assert_home(&r);
 }
 

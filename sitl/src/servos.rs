@@ -2,8 +2,10 @@
 //! to the real ones (same bytes, through the companion's own codec).
 //!
 //! The model ([`ServoBank`]) is pure and handed the time: move-time motion limited to the
-//! servo's top speed, torque on/off, stop, position/voltage/temperature/torque replies, and
-//! injected faults per servo ([`Faults`]). [`ServoHandle`] shares a bank with the clock it
+//! servo's top speed, torque on/off, stop, position/voltage/temperature/torque replies,
+//! injected faults per servo ([`Faults`]), and [`Obstacle`]s the arm physics puts in a
+//! tool's way (a peduncle between the jaw's pads stops them short of their goal, as a real
+//! servo under position control stalls against what it grips and reads back where it stopped). [`ServoHandle`] shares a bank with the clock it
 //! runs on (a [`SimClock`](avoharvest::time::SimClock) in tests, so motion is deterministic;
 //! the system clock in `avoharvest-sitl servos`), and is how other simulator code (the arm
 //! physics) reads the servos' positions. [`serve`] puts a handle on a pseudo-terminal.
@@ -45,6 +47,28 @@ pub struct Faults {
     pub overheat_c_per_s: Option<f64>,
 }
 
+/// Something in a servo's way: the servo cannot turn past `units` in the direction `toward`
+/// (+1: increasing units, -1: decreasing); it stops there, holding against it, and reads that
+/// position back. Away from it, it turns freely.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    /// Where it stops the servo (units).
+    pub units: f64,
+    /// The direction it blocks: the sign of the units' change towards it.
+    pub toward: f64,
+}
+
+impl Obstacle {
+    /// `units` held back at the obstacle when past it.
+    fn stop(&self, units: f64) -> f64 {
+        if (units - self.units) * self.toward > 0.0 {
+            self.units
+        } else {
+            units
+        }
+    }
+}
+
 /// A move under way: linear from `from` to `to` (units) over `duration_s` from `start`.
 #[derive(Debug, Clone, Copy)]
 struct Motion {
@@ -65,6 +89,7 @@ struct Servo {
     faults: Faults,
     /// When the faults were last set (the overheating clock).
     faults_since: Timestamp,
+    obstacle: Option<Obstacle>,
 }
 
 impl Servo {
@@ -77,10 +102,17 @@ impl Servo {
             torque: true,
             faults: Faults::default(),
             faults_since: Timestamp::default(),
+            obstacle: None,
         }
     }
 
     fn position(&self, now: Timestamp) -> f64 {
+        let free = self.free_position(now);
+        self.obstacle.map_or(free, |o| o.stop(free))
+    }
+
+    /// Where the motion alone would have it.
+    fn free_position(&self, now: Timestamp) -> f64 {
         match self.motion {
             None => self.at,
             Some(m) if m.duration_s <= 0.0 => m.to,
@@ -89,6 +121,27 @@ impl Servo {
                 m.from + (m.to - m.from) * k
             }
         }
+    }
+
+    /// Sets or clears the obstacle at `now`, keeping where the servo stands: taken away, the
+    /// motion goes on from there to its goal (in what is left of its time, no faster than
+    /// the top speed) instead of jumping to where it would have been.
+    fn obstruct(&mut self, obstacle: Option<Obstacle>, now: Timestamp) {
+        if self.obstacle == obstacle {
+            return;
+        }
+        self.at = self.position(now);
+        if let Some(m) = self.motion.as_mut() {
+            let elapsed = now.secs_since(m.start).clamp(0.0, m.duration_s);
+            let fastest_s = (m.to - self.at).abs() * codec::DEG_PER_UNIT / SPEED_DEG_PER_S;
+            *m = Motion {
+                from: self.at,
+                to: m.to,
+                start: now,
+                duration_s: (m.duration_s - elapsed).max(fastest_s),
+            };
+        }
+        self.obstacle = obstacle;
     }
 
     /// Ends any move where the servo is now.
@@ -174,6 +227,18 @@ impl ServoBank {
                 .map(|id| (*id, Servo::new()))
                 .collect(),
             echo: false,
+        }
+    }
+
+    /// Puts `obstacle` in servo `id`'s way at `now`, or takes it away (`None`); false when
+    /// there is no such servo. A servo already past a new obstacle is pushed back to it.
+    pub fn obstruct(&mut self, id: u8, obstacle: Option<Obstacle>, now: Timestamp) -> bool {
+        match self.servos.get_mut(&id) {
+            Some(s) => {
+                s.obstruct(obstacle, now);
+                true
+            }
+            None => false,
         }
     }
 
@@ -265,6 +330,13 @@ impl ServoHandle {
     pub fn temperature_c(&self, id: u8) -> Option<f64> {
         let now = self.clock.now();
         self.bank().servos.get(&id).map(|s| s.temperature(now))
+    }
+
+    /// Puts `obstacle` in servo `id`'s way, or takes it away (`None`); false when there is
+    /// no such servo ([`ServoBank::obstruct`]).
+    pub fn obstruct(&self, id: u8, obstacle: Option<Obstacle>) -> bool {
+        let now = self.clock.now();
+        self.bank().obstruct(id, obstacle, now)
     }
 
     /// Replaces servo `id`'s faults (the overheating clock starts now); false when there is
@@ -502,6 +574,46 @@ mod tests {
                 }
             )
         );
+    }
+
+    #[test]
+    fn an_obstacle_stops_a_servo_short_and_taken_away_lets_it_go_on() {
+        let mut b = ServoBank::new(&[1]);
+        let blocked = Obstacle {
+            units: 600.0,
+            toward: 1.0,
+        };
+        assert!(b.obstruct(1, Some(blocked), t(0)));
+        assert!(!b.obstruct(2, Some(blocked), t(0)), "no servo 2");
+        let mv = |position, time_ms| Request::MoveTimeWrite { position, time_ms };
+        send(&mut b, 1, mv(700, 1000), t(0));
+        assert_eq!(read_pos(&mut b, 1, t(500)), Some(600), "stopped short");
+        assert_eq!(read_pos(&mut b, 1, t(2000)), Some(600), "held there");
+        // Away from it, the servo turns freely.
+        send(&mut b, 1, mv(400, 1000), t(2000));
+        assert_eq!(read_pos(&mut b, 1, t(2500)), Some(500));
+        assert_eq!(read_pos(&mut b, 1, t(3000)), Some(400));
+        // Taken away mid-move, the motion goes on from where it stopped, within its time.
+        send(&mut b, 1, mv(700, 600), t(4000));
+        assert_eq!(read_pos(&mut b, 1, t(4500)), Some(600));
+        b.obstruct(1, None, t(4500));
+        assert_eq!(read_pos(&mut b, 1, t(4500)), Some(600), "no jump");
+        assert_eq!(read_pos(&mut b, 1, t(4550)), Some(650));
+        assert_eq!(read_pos(&mut b, 1, t(4600)), Some(700));
+        // Taken away after the move's time, the rest goes at the top speed (24 deg: 64 ms).
+        b.obstruct(1, Some(blocked), t(6000));
+        assert_eq!(read_pos(&mut b, 1, t(6000)), Some(600), "pushed back to it");
+        b.obstruct(1, None, t(6000));
+        assert_eq!(read_pos(&mut b, 1, t(6032)), Some(650));
+        assert_eq!(read_pos(&mut b, 1, t(6064)), Some(700));
+        // One blocking the other way stops a servo turning down.
+        let below = Obstacle {
+            units: 650.0,
+            toward: -1.0,
+        };
+        b.obstruct(1, Some(below), t(7000));
+        send(&mut b, 1, mv(500, 100), t(7000));
+        assert_eq!(read_pos(&mut b, 1, t(8000)), Some(650));
     }
 
     #[test]

@@ -11,6 +11,8 @@ use avoharvest::servo::arms::{ArmActuator, ServoArms};
 use avoharvest::servo::map::ServoMap;
 use avoharvest::servo::ServoBus;
 use avoharvest::time::{Clock, SimClock, Timestamp};
+use avoharvest_sitl::arms::ToolStops;
+use avoharvest_sitl::bench::world::Readout;
 use avoharvest_sitl::servos::{serve, ServoHandle, SyncedBus};
 use nalgebra::UnitQuaternion;
 use std::sync::Arc;
@@ -64,6 +66,19 @@ fn harvest(abort_after: Option<usize>) -> (Outcome, Vec<(f64, f64)>) {
     let servos = ServoHandle::new(&map.all_ids(), Arc::new(clock.clone()));
     let pty = serve(servos.clone(), None).unwrap();
     let bus = ServoBus::open(&pty.path().display().to_string(), cfg.servos.baud).unwrap();
+    // A peduncle between the jaw's pads and a fruit in the iris, which stop them short as the
+    // physics does in the bench: a tool that closes its whole stroke closed on nothing.
+    let seq_cfg = SequenceConfig::default();
+    Readout::new(
+        servos.clone(),
+        map.clone(),
+        seq_cfg.fingers_closed_deg,
+        seq_cfg.jaw_closed_deg,
+    )
+    .obstruct(ToolStops {
+        jaw: true,
+        fingers: true,
+    });
     let mut arms = ServoArms::new(SyncedBus(bus), map);
     // The servos power up at their centres; the arms are put in their stowed pose first.
     let home = [
@@ -80,7 +95,7 @@ fn harvest(abort_after: Option<usize>) -> (Outcome, Vec<(f64, f64)>) {
     let plan = planner
         .plan(&fruit, &UnitQuaternion::identity(), home)
         .unwrap();
-    let mut seq = Sequence::new(plan, SequenceConfig::default(), clock.now()).unwrap();
+    let mut seq = Sequence::new(plan, seq_cfg, clock.now()).unwrap();
     let mut around = Around {
         planner: &planner,
         clock: clock.clone(),

@@ -406,6 +406,59 @@ fn the_hand_25_mm_off_does_not_capture_and_within_its_slack_does() {
 }
 
 #[test]
+fn what_a_tool_would_hold_or_holds_stops_it_short_and_nothing_does_not() {
+    let b = Bench::new(0);
+    let r = &b.robot;
+    let mut p = b.physics(1);
+    let mut s = Script::new(r);
+    s.go(&mut p, s.now, DT_S);
+    assert_eq!(
+        p.tool_stops(),
+        ToolStops::default(),
+        "both hands out in the air"
+    );
+    // Open on the peduncle, the jaw would hold it: its pads would stop on it.
+    s.path(
+        &mut p,
+        r,
+        ArmId::Fixer,
+        b.fixer_at(&b.peduncle_target()),
+        0.3,
+    );
+    assert!(p.tool_stops().jaw);
+    let mut k = s.now;
+    k.jaw = HELD_CLOSURE;
+    s.go(&mut p, k, 0.3);
+    assert!(p.jaw_closings()[0].held);
+    assert!(p.tool_stops().jaw, "holding");
+    s.path(&mut p, r, ArmId::Gripper, b.gripper_staging(), 0.3);
+    assert!(p.tool_stops().fingers, "the fruit inside the open iris");
+    k = s.now;
+    k.fingers = HELD_CLOSURE;
+    s.go(&mut p, k, 0.3);
+    assert!(p.hand_closings()[0].captured);
+    assert!(p.tool_stops().fingers, "holding the fruit");
+
+    // 25 mm off the peduncle, nothing is between the pads, before or after closing.
+    let dir = Vector3::new(0.0, 25.0, 0.0);
+    let mut p = b.physics(1);
+    let mut s = Script::new(r);
+    s.path(
+        &mut p,
+        r,
+        ArmId::Fixer,
+        b.fixer_at(&(b.peduncle_target() + dir)),
+        0.3,
+    );
+    assert!(!p.tool_stops().jaw);
+    let mut k = s.now;
+    k.jaw = 1.0;
+    s.go(&mut p, k, 0.3);
+    assert!(!p.jaw_closings()[0].held);
+    assert!(!p.tool_stops().jaw, "closed on nothing");
+}
+
+#[test]
 fn a_big_fruit_has_less_slack_than_a_small_one() {
     // Scene fruit 0 of seed 1 is 72 mm long, of seed 3 101 mm.
     let (small, big) = (Bench::new(1), Bench::new(3));

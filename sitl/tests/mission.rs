@@ -16,7 +16,7 @@ use avoharvest::tlog::read::{read_all, Record};
 use avoharvest::tlog::series::FlightSeries;
 use avoharvest::tlog::summary::{summarise_bytes, summarise_file_with};
 use avoharvest_sitl::demo::Conditions;
-use flight::{fly, short_mission};
+use flight::{fly, fly_with, short_mission};
 use mavlink::dialects::ardupilotmega::MavMessage;
 use std::path::Path;
 
@@ -72,6 +72,29 @@ fn a_short_mission_harvests_reports_and_lands() {
     log_summary_matches_the_demo(&summary, &tlog);
     log_plots_are_drawn(&dir);
     let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn fruit_too_long_for_the_iris_are_skipped_and_said_so() {
+    let mut v = avoharvest::load_validated(None, None).unwrap();
+    // Shorter than any fruit of the scene (70-110 mm long): each is too long to be sent for.
+    v.robot.fruit_max_mm = 40.0;
+    let flight = fly_with(v, None, Conditions::default(), "too-long");
+    let s = flight.summary;
+    eprintln!("{}", serde_json::to_string_pretty(&s).unwrap());
+    assert_eq!(s.final_ack, "MAV_RESULT_ACCEPTED");
+    assert!(s.fruits_seen >= 1);
+    assert_eq!(s.fruits_attempted, 0, "{:?}", s.fruits);
+    assert_eq!(s.safety_violations, 0, "{:?}", s.violations);
+    for f in &s.fruits {
+        assert!(
+            f.companion.contains("too long for the iris") && f.companion.contains("40 mm"),
+            "fruit {}: {}",
+            f.id,
+            f.companion
+        );
+    }
+    let _ = std::fs::remove_dir_all(flight.dir);
 }
 
 /// The last `AVO_SEEN`, `AVO_TRIED`, `AVO_HARV` among `records`.

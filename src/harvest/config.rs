@@ -101,7 +101,8 @@ pub struct SequenceSettings {
     pub twist_deg: f64,
     /// Time of one tool motion (ms).
     pub tool_time_ms: u16,
-    /// A closing tool counts as closed past this share of its stroke.
+    /// A closing tool counts as closed past this share of its stroke (and short of its end
+    /// by more than `tool_tolerance_deg`: at its end it closed on nothing).
     pub close_accept: f64,
     /// An arm phase is reached when every joint is this close (deg).
     pub joint_tolerance_deg: f64,
@@ -388,6 +389,25 @@ impl SequenceSettings {
             self.tool_tolerance_deg,
             "3 is usual",
         );
+        let tol = self.tool_tolerance_deg;
+        for (name, deg) in [
+            ("jaw_closed_deg", self.jaw_closed_deg),
+            ("fingers_closed_deg", self.fingers_closed_deg),
+        ] {
+            // Compared only with valid parts (a bad one is reported on its own).
+            let window = deg * (1.0 - c);
+            let parts_ok = tol > 0.0 && deg > 0.0 && c > 0.0 && c <= 1.0;
+            if parts_ok && tol >= window {
+                v.problem(
+                    k("tool_tolerance_deg"),
+                    format!(
+                        "must be under {name} x (1 - close_accept) ({window:.1} deg; got {tol}): \
+                         a closing read back within it of its goal closed on nothing, so no \
+                         reading would count as holding; 3 is usual"
+                    ),
+                );
+            }
+        }
         v.positive(&k("settle_s"), self.settle_s, "0.6 is usual");
         v.non_negative(&k("reach_wait_s"), self.reach_wait_s);
     }
@@ -572,6 +592,11 @@ mod tests {
             (
                 "tool_tolerance_deg: 3.0",
                 "tool_tolerance_deg: -3",
+                "harvest.sequence.tool_tolerance_deg",
+            ),
+            (
+                "tool_tolerance_deg: 3.0",
+                "tool_tolerance_deg: 30",
                 "harvest.sequence.tool_tolerance_deg",
             ),
             ("settle_s: 0.6", "settle_s: 0", "harvest.sequence.settle_s"),

@@ -14,8 +14,12 @@
 //!
 //! Every step is verified by read-back: an arm phase ends when the joints are within
 //! `joint_tolerance_deg` of the phase's end, a tool step when the tool is in its accepted
-//! range (fingers and jaw closing on something stop short of full closure, so closing accepts
-//! anything past `close_accept` of the stroke); a step that is not verified within
+//! range. Fingers and jaw closing on something stop short of their full closure (the servo
+//! stalls against what it grips): a closing is verified anywhere past `close_accept` of the
+//! stroke and short of its end by more than `tool_tolerance_deg`; one that reads back its
+//! whole stroke closed on nothing (the jaw missed the peduncle, the fruit is not in the iris)
+//! and fails at once, before the gripper goes in for a fruit that is not held or the arms
+//! carry an empty hand to the deposit. A step that is not verified within
 //! `settle_s` after its nominal end fails, naming the arm or tool and the joint. Inside a
 //! phase, no segment goes out before the arm is read back within `waypoint_tolerance_deg` of
 //! the waypoint it starts from: a servo that took its command late would otherwise cut the
@@ -272,6 +276,8 @@ enum State {
     VerifyTool {
         tool: Tool,
         accept: (f64, f64),
+        /// A closing's goal (deg): read back there, the tool closed on nothing.
+        closing_to: Option<f64>,
         deadline: Timestamp,
         next_poll: Timestamp,
     },
@@ -514,11 +520,19 @@ impl Sequence {
                 State::VerifyTool {
                     tool: t,
                     accept,
+                    closing_to,
                     deadline,
                     ..
                 },
             ) if tool == t => {
-                if (accept.0..=accept.1).contains(&deg) {
+                let tol = self.cfg.tool_tolerance_deg;
+                if let Some(goal) = closing_to.filter(|goal| (deg - goal).abs() <= tol) {
+                    let why = format!(
+                        "{tool:?} closed on nothing: read back at {deg:.1} deg, its whole \
+                         stroke to {goal:.0} deg (a held peduncle or fruit stops it short)"
+                    );
+                    self.fail(why, now, &mut out);
+                } else if (accept.0..=accept.1).contains(&deg) {
                     self.state = State::Next;
                 } else if now >= deadline {
                     let why = format!(
@@ -820,6 +834,7 @@ impl Sequence {
             State::VerifyTool {
                 tool,
                 accept,
+                closing_to,
                 deadline,
                 next_poll,
             } => {
@@ -828,6 +843,7 @@ impl Sequence {
                     self.state = State::VerifyTool {
                         tool,
                         accept,
+                        closing_to,
                         deadline,
                         next_poll: now.offset_secs(POLL_S),
                     };
@@ -914,6 +930,7 @@ impl Sequence {
                 self.state = State::VerifyTool {
                     tool,
                     accept,
+                    closing_to: closing.then_some(deg),
                     deadline: end.offset_secs(self.cfg.settle_s),
                     next_poll: end,
                 };
@@ -929,6 +946,7 @@ impl Sequence {
                 self.state = State::VerifyTool {
                     tool,
                     accept: (-tol, tol),
+                    closing_to: None,
                     deadline,
                     next_poll: now,
                 };

@@ -233,6 +233,9 @@ struct Track {
     stem_looked: bool,
     /// Seen in the latest look.
     in_view: bool,
+    /// Its largest size as the latest look measured it (mm): the fruit's length, when it is
+    /// seen whole.
+    size_mm: f64,
     /// The sequence completed; the next look tells whether it is gone.
     believed_harvested: bool,
     done: bool,
@@ -697,6 +700,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                     t.stem_seen |= f.peduncle_arm_m.is_some();
                     t.ned = ned;
                     t.in_view = true;
+                    t.size_mm = f.longest_mm();
                     let rec = &mut self.report.fruits[t.rec];
                     rec.ned_m = ned.coords.into();
                     rec.stem_seen = t.stem_seen;
@@ -722,6 +726,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                         stem_seen: f.peduncle_arm_m.is_some(),
                         stem_looked: false,
                         in_view: true,
+                        size_mm: f.longest_mm(),
                         believed_harvested: false,
                         done: false,
                     });
@@ -786,7 +791,25 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         });
         let camera = &self.crew.pipeline.camera;
         let mut reposition = None;
+        let fruit_max_mm = planner.robot().fruit_max_mm;
         for k in order {
+            if tracks[k].size_mm > fruit_max_mm {
+                // Side-on, the fruit passes through the iris lengthwise: a longer one is
+                // squeezed, not engulfed (README, SITL arm and fruit physics).
+                tracks[k].done = true;
+                let rec = &mut self.report.fruits[tracks[k].rec];
+                let why = format!(
+                    "too long for the iris: {:.0} mm as measured, over arms.fruit_max_mm \
+                     ({fruit_max_mm:.0} mm)",
+                    tracks[k].size_mm
+                );
+                let (id, size) = (rec.id, tracks[k].size_mm);
+                rec.outcome = FruitOutcome::Skipped(why);
+                self.say(format!(
+                    "fruit {id} skipped: too long for the iris ({size:.0} mm)"
+                ));
+                continue;
+            }
             let fruit_mm = mount.to_arm(pose, &tracks[k].ned) * 1000.0;
             let ped_mm = mount.to_arm(pose, &tracks[k].peduncle_ned) * 1000.0;
             let unseen = !tracks[k].stem_seen;

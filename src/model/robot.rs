@@ -478,6 +478,8 @@ pub struct Robot {
     pub camera: Camera,
     /// Peduncle grasp point above the fruit centre (mm).
     pub peduncle_offset_mm: f64,
+    /// The longest fruit the gripper is sent for (mm).
+    pub fruit_max_mm: f64,
     /// "Up" (against gravity, level hover) in the arm base frame.
     pub up: Vector3<f64>,
 }
@@ -503,6 +505,7 @@ impl Robot {
             collision: CollisionModel::new(&cfg.chassis),
             camera: Camera::new(&cfg.camera),
             peduncle_offset_mm: a.peduncle_offset_mm,
+            fruit_max_mm: a.fruit_max_mm,
             up,
         };
         let mut problems = Vec::new();

@@ -46,6 +46,14 @@ impl Fruit {
     pub fn grasp_arm_m(&self) -> Point3<f64> {
         self.peduncle_arm_m.unwrap_or(self.shape_grasp_arm_m)
     }
+
+    /// Its largest size (mm): the longest side of its pose's box, its length when it is seen
+    /// whole (a hidden part makes it shorter). On rendered whole fruits it reads 1.4 mm short
+    /// of the true length with exact masks (median; never long), and with the detector's masks
+    /// 1.1 mm short, median, 4.6 mm long at the 95th percentile (`sitl/tests/perception.rs`).
+    pub fn longest_mm(&self) -> f64 {
+        self.pose.extents_m.iter().copied().fold(0.0, f64::max) * 1000.0
+    }
 }
 
 /// What happened to each detection: a fruit, or why there is no pose for it.

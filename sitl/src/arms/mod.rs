@@ -35,6 +35,13 @@
 //! scene's peduncles, beyond the hover guard's tolerance) the peduncle slips out and the fruit
 //! springs back to rest; so it does when the jaw opens.
 //!
+//! # What stops a tool
+//! A peduncle the open jaw would hold closing now (the judgement above), or holds, stops the
+//! jaw's servo at [`HELD_CLOSURE`]; a fruit the open iris would capture, or holds, stops the
+//! fingers' ([`HarvestPhysics::tool_stops`], put in the servo's way by the bench's readout).
+//! A tool closing on nothing turns its whole stroke: the companion reads the miss back, as it
+//! would from a real servo stalled, or not, against what it grips.
+//!
 //! # The peduncle (an elastic spring) and detachment
 //! The peduncle (diameter `d`, length `l_p` from the stem end to the branch) is a torsional
 //! spring `GJ / l` (`J = π d⁴/32`) in series with the twig it hangs from (torsion
@@ -99,6 +106,11 @@ pub const FINGERS_CLOSED: f64 = 0.9;
 pub const FINGERS_RELEASED: f64 = 0.5;
 /// Jaw closure (0 open .. 1 closed) at which the jaw has closed.
 pub const JAW_CLOSED: f64 = 0.9;
+/// Closure at which a held peduncle stops the jaw, or a fruit in the iris the fingers: just
+/// past the judged closing ([`JAW_CLOSED`], [`FINGERS_CLOSED`]) so that the closing is judged,
+/// and short of the full stroke by more than a read-back's tolerance, so that the companion
+/// tells a tool that holds something from one that closed on nothing.
+pub const HELD_CLOSURE: f64 = 0.92;
 /// Jaw closure below which it lets the peduncle go (hysteresis as for the fingers).
 pub const JAW_RELEASED: f64 = 0.5;
 /// Closings farther than this from every fruit (mm) touched nothing: a hand-span away.
@@ -196,6 +208,15 @@ pub enum Outcome {
         /// Jaw staging point to the peduncle (mm).
         error_mm: f64,
     },
+}
+
+/// Whether something stops each tool short of its full closure ([`HarvestPhysics::tool_stops`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ToolStops {
+    /// A peduncle between the jaw's pads.
+    pub jaw: bool,
+    /// A fruit inside the iris.
+    pub fingers: bool,
 }
 
 /// The fingers closing.
@@ -321,6 +342,10 @@ pub struct HarvestPhysics {
     clamp: Option<Clamp>,
     /// Hand pose of the latest step (NED).
     hand: IsometryMatrix3<f64>,
+    /// Jaw pose of the latest step (NED).
+    jaw: IsometryMatrix3<f64>,
+    /// Time of the latest step.
+    t: Timestamp,
     hand_closings: Vec<HandClosing>,
     jaw_closings: Vec<JawClosing>,
     violations: Vec<Violation>,
@@ -365,6 +390,8 @@ impl HarvestPhysics {
             held: None,
             clamp: None,
             hand: IsometryMatrix3::identity(),
+            jaw: IsometryMatrix3::identity(),
+            t: Timestamp::default(),
             hand_closings: Vec::new(),
             jaw_closings: Vec::new(),
             violations: Vec::new(),
@@ -382,8 +409,10 @@ impl HarvestPhysics {
     /// Advances the model to `input.t`.
     pub fn step(&mut self, input: &StepInput) {
         let arms = &input.arms;
+        self.t = input.t;
         self.hand = self.ee_ned(&input.pose, ArmId::Gripper, &arms.gripper);
-        let jaw = self.ee_ned(&input.pose, ArmId::Fixer, &arms.fixer);
+        self.jaw = self.ee_ned(&input.pose, ArmId::Fixer, &arms.fixer);
+        let jaw = self.jaw;
         self.check_safety(input);
 
         if !self.jaw_closed && arms.jaw >= JAW_CLOSED {
@@ -481,8 +510,23 @@ impl HarvestPhysics {
             .min_by(|a, b| a.1.total_cmp(&b.1))
     }
 
-    fn close_jaw(&mut self, t: Timestamp, jaw: &Point3<f64>) {
+    /// What the jaw at `jaw` (NED) closes on, closing now: the nearest peduncle within
+    /// [`NEAR_MM`] (its body, how far from the stem end the jaw is along it, m) and whether
+    /// it holds it. `None` with no fruit that near.
+    fn jaw_contact(&self, jaw: &Point3<f64>) -> Option<(usize, f64, bool)> {
         let margin_mm = (JAW_OPENING_MM - 2000.0 * PEDUNCLE_RADIUS_M) / 2.0;
+        let (i, _) = self
+            .nearest(|b| b.fruit.peduncle_nearest(jaw).0)
+            .filter(|&(_, d)| d * 1000.0 <= NEAR_MM)?;
+        let fruit = &self.fruits[i].fruit;
+        let (d, along) = fruit.peduncle_nearest(jaw);
+        let inside = (JAW_HALF_WIDTH_MM / 1000.0
+            ..=fruit.peduncle_length_m() - JAW_HALF_WIDTH_MM / 1000.0)
+            .contains(&along);
+        Some((i, along, inside && d * 1000.0 <= margin_mm))
+    }
+
+    fn close_jaw(&mut self, t: Timestamp, jaw: &Point3<f64>) {
         let near = self.nearest(|b| b.fruit.peduncle_nearest(jaw).0);
         let mut closing = JawClosing {
             t,
@@ -491,15 +535,11 @@ impl HarvestPhysics {
             held: false,
             slipped: false,
         };
-        if let Some((i, _)) = near.filter(|&(_, d)| d * 1000.0 <= NEAR_MM) {
+        if let Some((i, along, held)) = self.jaw_contact(jaw) {
             let body = &mut self.fruits[i];
-            let (d, along) = body.fruit.peduncle_nearest(jaw);
-            let inside = (JAW_HALF_WIDTH_MM / 1000.0
-                ..=body.fruit.peduncle_length_m() - JAW_HALF_WIDTH_MM / 1000.0)
-                .contains(&along);
             closing.fruit = Some(body.fruit.id);
-            closing.held = inside && d * 1000.0 <= margin_mm;
-            if closing.held {
+            closing.held = held;
+            if held {
                 body.fixer_missed_mm = None;
                 self.clamp = Some(Clamp {
                     fruit: i,
@@ -540,12 +580,34 @@ impl HarvestPhysics {
         }
     }
 
-    fn close_fingers(&mut self, t: Timestamp, wrist: f64) {
+    /// What the iris closes on, closing now: the fruit nearest the hand's staging point (its
+    /// body and the closing's measures) or `None` with no fruit left.
+    fn hand_contact(&self, t: Timestamp) -> Option<(usize, HandClosing)> {
         let hand = self.hand;
         let at = Point3::from(hand.translation.vector);
         let axis = hand.rotation * Vector3::x();
-        let near = self.nearest(|b| (b.center() - at).norm());
-        let Some((i, d)) = near else {
+        let (i, d) = self.nearest(|b| (b.center() - at).norm())?;
+        let body = &self.fruits[i];
+        let e = (body.center() - at) * 1000.0;
+        let axial = e.dot(&axis);
+        let lateral = e - axis * axial;
+        let on = d * 1000.0 <= NEAR_MM;
+        let closing = HandClosing {
+            t,
+            fruit: on.then_some(body.fruit.id),
+            error_mm: d * 1000.0,
+            axial_mm: axial,
+            lateral_mm: lateral.norm(),
+            slack_mm: body.fruit.lateral_slack_mm(&axis),
+            captured: on
+                && axial.abs() <= FINGER_LENGTH_MM / 2.0
+                && body.fruit.iris_clearance_mm(&axis, &lateral) >= 0.0,
+        };
+        Some((i, closing))
+    }
+
+    fn close_fingers(&mut self, t: Timestamp, wrist: f64) {
+        let Some((i, closing)) = self.hand_contact(t) else {
             self.hand_closings.push(HandClosing {
                 t,
                 fruit: None,
@@ -557,35 +619,35 @@ impl HarvestPhysics {
             });
             return;
         };
+        self.hand_closings.push(closing);
         let body = &mut self.fruits[i];
-        let e = (body.center() - at) * 1000.0;
-        let axial = e.dot(&axis);
-        let lateral = e - axis * axial;
-        let on = d * 1000.0 <= NEAR_MM;
-        let captured = on
-            && axial.abs() <= FINGER_LENGTH_MM / 2.0
-            && body.fruit.iris_clearance_mm(&axis, &lateral) >= 0.0;
-        self.hand_closings.push(HandClosing {
-            t,
-            fruit: on.then_some(body.fruit.id),
-            error_mm: d * 1000.0,
-            axial_mm: axial,
-            lateral_mm: lateral.norm(),
-            slack_mm: body.fruit.lateral_slack_mm(&axis),
-            captured,
-        });
-        if captured {
+        if closing.captured {
             body.outcome = Outcome::InHand { detached: false };
             self.held = Some(Held {
                 fruit: i,
-                offset: hand.inverse_transform_point(&body.center()).coords,
+                offset: self.hand.inverse_transform_point(&body.center()).coords,
                 wrist_at_capture: wrist,
                 detached: false,
             });
-        } else if on {
+        } else if closing.fruit.is_some() {
             body.outcome = Outcome::NotCaptured {
-                error_mm: d * 1000.0,
+                error_mm: closing.error_mm,
             };
+        }
+    }
+
+    /// Which tools something stops short of their full closure now: what a tool holds, or,
+    /// while it is open, what it would hold closing now (the closing's own judgement). The
+    /// servo emulator stops the tool's servo there ([`crate::servos::Obstacle`]), so the
+    /// companion reads a closing on nothing back as a full stroke, as on the real arms.
+    pub fn tool_stops(&self) -> ToolStops {
+        let jaw = Point3::from(self.jaw.translation.vector);
+        ToolStops {
+            jaw: self.clamp.is_some()
+                || (!self.jaw_closed && self.jaw_contact(&jaw).is_some_and(|c| c.2)),
+            fingers: self.held.is_some()
+                || (!self.fingers_closed
+                    && self.hand_contact(self.t).is_some_and(|c| c.1.captured)),
         }
     }
 

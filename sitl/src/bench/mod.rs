@@ -7,7 +7,8 @@
 //! [`BenchReport`].
 //!
 //! Per trial: a seeded scene is placed so that one of its fruits (the one nearest the scene's
-//! own camera, least hidden by the canopy) hangs at a random point of the task-feasible set
+//! own camera, least hidden by the canopy, among those no longer than the iris is sent for,
+//! `arms.fruit_max_mm`, as the mission's choice has it) hangs at a random point of the task-feasible set
 //! the camera sees, at least the planner's reposition depth inside it (where the mission's
 //! repositioning brings a fruit), where the point 100 mm above it (the fixer's grasp height
 //! on the stem) is in view too, and where the planner plans in full, with at least
@@ -20,7 +21,8 @@
 //!
 //! Then the companion's code does the rest, unchanged: the camera renders a frame from the
 //! vehicle's true pose, perception locates the fruit, the closest one the planner can harvest
-//! is chosen (at the pose the companion estimates for the frame's capture time), and the
+//! and not measured too long for the iris is chosen (at the pose the companion estimates for
+//! the frame's capture time), and the
 //! harvest sequence runs through the runner over LX-16A bytes to emulated servos on a
 //! pseudo-terminal. The physics ([`crate::arms`]) steps at every look of the runner from the
 //! servos' true positions and the vehicle's true pose, and says what happened.
@@ -39,6 +41,7 @@ use avoharvest::harvest::runner;
 use avoharvest::harvest::sequence::{self, Sequence, SequenceConfig};
 use avoharvest::model::frames::Mounting;
 use avoharvest::model::robot::ArmId;
+use avoharvest::perception::fruits::Fruit;
 use avoharvest::perception::pipeline::Pipeline;
 use avoharvest::plan::{Planner, PlannerConfig};
 use avoharvest::servo::arms::{ArmActuator, ServoArms};
@@ -426,7 +429,8 @@ impl Rig<'_> {
             est.attitude.angle_to(&truth.attitude).to_degrees(),
         ];
         let homes = self.v.robot.homes();
-        let chosen = perceived.located.fruits.iter().find_map(|f| {
+        let fits = |f: &&Fruit| f.longest_mm() <= self.v.robot.fruit_max_mm;
+        let chosen = perceived.located.fruits.iter().filter(fits).find_map(|f| {
             let mm = f.position_arm_m * 1000.0;
             // The fixer grasps the stem where perception saw it, else by the fruit's shape.
             let ped = f.grasp_arm_m() * 1000.0;
@@ -437,7 +441,7 @@ impl Rig<'_> {
         });
         let Some((fruit, peduncle_arm_m, plan)) = chosen else {
             report.result = format!(
-                "no target: {} fruit located, none the planner can harvest",
+                "no target: {} fruit located, none the planner can harvest that fits the iris",
                 report.located
             );
             return Ok((report, judge.into_readout()));
@@ -489,14 +493,22 @@ impl Rig<'_> {
         Ok((report, judge.into_readout()))
     }
 
-    /// Places the tree so the scene's fruit nearest its own camera hangs at a random place
-    /// the planner plans in full and the camera sees; `None` when no try showed it.
+    /// Places the tree so the scene's fruit nearest its own camera (among those the iris is
+    /// sent for, if any is) hangs at a random place the planner plans in full and the camera
+    /// sees; `None` when no try showed it.
     fn place(&self, scene: &Scene, seed: u64) -> Result<Option<nalgebra::Isometry3<f64>>> {
         let mut rng = StdRng::seed_from_u64(seed);
-        let anchor = scene
-            .fruits
-            .iter()
-            .min_by(|a, b| a.center.z.total_cmp(&b.center.z))
+        let nearest = |fits: bool| {
+            scene
+                .fruits
+                .iter()
+                .filter(|f| {
+                    !fits || (f.half_top + f.half_bottom) * 1000.0 <= self.v.robot.fruit_max_mm
+                })
+                .min_by(|a, b| a.center.z.total_cmp(&b.center.z))
+        };
+        let anchor = nearest(true)
+            .or_else(|| nearest(false))
             .context("a scene without fruit")?
             .id;
         // Where the vehicle is now: the branch is set up in front of it, as a person would.

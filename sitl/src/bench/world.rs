@@ -16,10 +16,10 @@ use avoharvest::time::{Clock, SharedClock, SimClock, Timestamp};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use std::time::Duration;
 
-use crate::arms::{tree_to_ned, ArmsState, HarvestPhysics, StepInput};
+use crate::arms::{tree_to_ned, ArmsState, HarvestPhysics, StepInput, ToolStops, HELD_CLOSURE};
 use crate::autopilot::AutopilotHandle;
 use crate::orchard::Scene;
-use crate::servos::ServoHandle;
+use crate::servos::{Obstacle, ServoHandle};
 
 /// How often the runner looks at the sequence, and the physics is stepped (s).
 pub const LOOK_S: f64 = 0.01;
@@ -173,6 +173,30 @@ impl Readout {
         Joints::from_slice(&q?).ok()
     }
 
+    /// Puts what the physics says stops each tool ([`HarvestPhysics::tool_stops`]) in its
+    /// servos' way at [`HELD_CLOSURE`] of the sequence's closing angle, or takes it away.
+    pub fn obstruct(&self, stops: ToolStops) {
+        for (joint, closed_deg, blocked) in [
+            (Joint::Jaw, self.jaw_closed_deg, stops.jaw),
+            (Joint::Fingers, self.fingers_closed_deg, stops.fingers),
+        ] {
+            let (Ok(open), Ok(held)) = (
+                self.map.targets(joint, 0.0),
+                self.map.targets(joint, HELD_CLOSURE * closed_deg),
+            ) else {
+                continue;
+            };
+            for ((id, from), (_, at)) in open.into_iter().zip(held) {
+                let toward = (f64::from(at) - f64::from(from)).signum();
+                let obstacle = Obstacle {
+                    units: f64::from(at),
+                    toward,
+                };
+                self.servos.obstruct(id, blocked.then_some(obstacle));
+            }
+        }
+    }
+
     /// Both arms and their tools now; `None` when a configured servo is missing.
     pub fn arms(&self) -> Option<ArmsState> {
         Some(ArmsState {
@@ -211,6 +235,7 @@ impl Judge {
             velocity_ned_mps,
             arms,
         });
+        self.readout.obstruct(self.physics.tool_stops());
         Ok(())
     }
 

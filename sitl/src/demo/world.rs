@@ -221,6 +221,7 @@ impl World {
             velocity_ned_mps,
             arms,
         });
+        self.readout.obstruct(physics.tool_stops());
         // What the world judged, as it happened: why an attempt fails is read here.
         let (jaws_now, hands_now, slipped_now) = closings(&physics);
         if let Some(j) = physics.jaw_closings().last().filter(|_| jaws_now > jaws) {

@@ -38,10 +38,20 @@ pub struct Flight {
     pub v: Validated,
 }
 
-/// Flies the short mission with `fault` and `conditions`; `name` names the report folder.
+/// Flies the short mission with `fault` and `conditions` on the built-in configuration;
+/// `name` names the report folder.
 pub fn fly(fault: Option<Fault>, conditions: Conditions, name: &str) -> Flight {
+    fly_with(
+        avoharvest::load_validated(None, None).unwrap(),
+        fault,
+        conditions,
+        name,
+    )
+}
+
+/// As [`fly`], the companion configured by `v`.
+pub fn fly_with(v: Validated, fault: Option<Fault>, conditions: Conditions, name: &str) -> Flight {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
-    let v = avoharvest::load_validated(None, None).unwrap();
     let detector = Detector::builtin(DecodeSettings::default()).unwrap();
     let pipeline = Pipeline::new(detector, v.clone());
     let dir =

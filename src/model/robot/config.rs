@@ -17,12 +17,22 @@ pub struct ArmsConfig {
     pub fixer: ArmConfig,
     /// Peduncle grasp point above the fruit centre (mm, against gravity); paper: 100 mm.
     pub peduncle_offset_mm: f64,
+    /// The longest fruit the gripper is sent for (mm, its largest measured size): at most the
+    /// iris opening (twice the gripper's `end_effector_radius_mm`). 100 mm when absent (files
+    /// written before it existed).
+    #[serde(default = "default_fruit_max_mm")]
+    pub fruit_max_mm: f64,
     /// Weight of "jaws approach the peduncle horizontally" in the fixer's IK.
     pub fixer_approach_weight: f64,
     /// Weight of the smallest joint-limit margin (rad) in the fixer's IK.
     pub fixer_margin_weight: f64,
     /// Samples of the fixer's first joint before refinement (redundancy resolution).
     pub fixer_yaw_samples: usize,
+}
+
+/// The longest fruit a 110 mm iris is sent for, with a few millimetres of aim each side (mm).
+fn default_fruit_max_mm() -> f64 {
+    100.0
 }
 
 /// One arm: DH table, limits, collision radii and its stowed pose.
@@ -119,6 +129,18 @@ impl ArmsConfig {
             self.peduncle_offset_mm,
             "the paper uses 100",
         );
+        let opening = 2.0 * self.gripper.end_effector_radius_mm;
+        if !(self.fruit_max_mm > 0.0 && self.fruit_max_mm <= opening) {
+            v.problem(
+                format!("{key}.fruit_max_mm"),
+                format!(
+                    "must be above 0 and at most the iris opening, twice \
+                     {key}.gripper.end_effector_radius_mm ({opening:.0} mm; got {}): the \
+                     longest fruit the gripper is sent for; 100 fits a 110 mm iris",
+                    self.fruit_max_mm
+                ),
+            );
+        }
         v.non_negative(
             &format!("{key}.fixer_approach_weight"),
             self.fixer_approach_weight,
@@ -286,6 +308,28 @@ mod tests {
             "{p:?}"
         );
         assert!(p.iter().any(|p| p.key == "arms.gripper.links"), "{p:?}");
+    }
+
+    #[test]
+    fn a_longest_fruit_beyond_the_iris_opening_is_refused() {
+        let mut c = Config::builtin().unwrap();
+        for (max, ok) in [(100.0, true), (110.0, true), (111.0, false), (0.0, false)] {
+            c.arms.fruit_max_mm = max;
+            let p = c.validate();
+            let named = p.iter().find(|p| p.key == "arms.fruit_max_mm");
+            assert_eq!(named.is_none(), ok, "{max}: {p:?}");
+            if let Some(p) = named {
+                assert!(p.message.contains("110 mm"), "{}", p.message);
+            }
+        }
+    }
+
+    #[test]
+    fn a_file_without_the_longest_fruit_gets_100_mm() {
+        let text = crate::config::DEFAULT_YAML.replacen("  fruit_max_mm: 100\n", "", 1);
+        assert_ne!(text, crate::config::DEFAULT_YAML);
+        let c = Config::from_yaml(&text, "old.yaml").unwrap();
+        assert_eq!(c.arms.fruit_max_mm, 100.0);
     }
 
     #[test]
