@@ -1,14 +1,14 @@
 //! LX-16A bus servos on a pseudo-terminal: the companion's servo bus talks to them exactly as
 //! to the real ones (same bytes, through the companion's own codec).
 //!
-//! The model ([`ServoBank`]) is pure and handed the time: move-time motion limited to the
-//! servo's top speed, torque on/off, stop, position/voltage/temperature/torque replies,
-//! injected faults per servo ([`Faults`]), and [`Obstacle`]s the arm physics puts in a
-//! tool's way (a peduncle between the jaw's pads stops them short of their goal, as a real
-//! servo under position control stalls against what it grips and reads back where it stopped). [`ServoHandle`] shares a bank with the clock it
-//! runs on (a [`SimClock`](avoharvest::time::SimClock) in tests, so motion is deterministic;
-//! the system clock in `avoharvest-sitl servos`), and is how other simulator code (the arm
-//! physics) reads the servos' positions. [`serve`] puts a handle on a pseudo-terminal.
+//! The model ([`ServoBank`]) is pure and handed the time: move-time motion limited to the servo's
+//! top speed, torque on/off, stop, position/voltage/temperature/torque replies, injected faults per
+//! servo ([`Faults`]), and [`Obstacle`]s the arm physics puts in a tool's way (a peduncle between
+//! the jaw's pads stops them short of their goal, as a real servo under position control stalls
+//! against what it grips and reads back where it stopped). [`ServoHandle`] shares a bank with the
+//! clock it runs on (a [`SimClock`](avoharvest::time::SimClock) in tests, so motion is
+//! deterministic; the system clock in `avoharvest-sitl servos`), and is how other simulator code
+//! (the arm physics) reads the servos' positions. [`serve`] puts a handle on a pseudo-terminal.
 //!
 //! Facts used (see `avoharvest::servo::codec` for the protocol's sources): top speed
 //! 0.16 s/60 deg at 7.4 V (375 deg/s), 0.24 deg a unit, ids 0..=253, broadcast id 0xFE.

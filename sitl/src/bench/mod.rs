@@ -6,18 +6,17 @@
 //! [`BenchConfig`]. Out: a [`TrialReport`] per trial (handed over as each ends) and the
 //! [`BenchReport`].
 //!
-//! Per trial: a seeded scene is placed so that one of its fruits (the one nearest the scene's
-//! own camera, least hidden by the canopy, among those no longer than the iris is sent for,
-//! `arms.fruit_max_mm`, as the mission's choice has it) hangs at a random point of the task-feasible set
-//! the camera sees, at least the planner's reposition depth inside it (where the mission's
-//! repositioning brings a fruit), where the point 100 mm above it (the fixer's grasp height
-//! on the stem) is in view too, and where the planner plans in full, with at least
-//! [`MIN_VISIBLE`] of the fruit in view: a human setting up the bench would do no less. The
-//! stem condition matters: seen, the fixer grasps it where perception found it (on the
-//! bench it held 19 of 19 times); unseen, only by the paper's "100 mm straight up", which
-//! the orchard's tilted fruit and leaning stems defeat about two times in three. From the
-//! arms' working distance the camera, pitched 15° down, sees the grasp height only for the
-//! lower part of the task-feasible set.
+//! Per trial: a seeded scene is placed so that one of its fruits (the one nearest the scene's own
+//! camera, least hidden by the canopy, among those no longer than the iris is sent for,
+//! `arms.fruit_max_mm`, as the mission's choice has it) hangs at a random point of the
+//! task-feasible set the camera sees, at least the planner's reposition depth inside it (where the
+//! mission's repositioning brings a fruit), where the point 100 mm above it (the fixer's grasp
+//! height on the stem) is in view too, and where the planner plans in full, with at least
+//! [`MIN_VISIBLE`] of the fruit in view: a human setting up the bench would do no less. The stem
+//! condition matters: seen, the fixer grasps it where perception found it (on the bench it held 19
+//! of 19 times); unseen, only by the paper's "100 mm straight up", which the orchard's tilted fruit
+//! and leaning stems defeat about two times in three. From the arms' working distance the camera,
+//! pitched 15° down, sees the grasp height only for the lower part of the task-feasible set.
 //!
 //! Then the companion's code does the rest, unchanged: the camera renders a frame from the
 //! vehicle's true pose, perception locates the fruit, the closest one the planner can harvest
