@@ -60,8 +60,7 @@ fn centre_error_on_rendered_frames_with_and_without_the_surface_correction() {
 }
 
 /// The pose's box measures a fruit seen whole: its longest side is the fruit's length (the
-/// mission skips fruit too long for the iris by it), a little short (the surface's edge pixels
-/// are the ones the depth drops), never long.
+/// mission skips fruit too long for the iris by it), a little short, never long.
 #[test]
 fn the_longest_side_of_the_box_measures_a_whole_fruits_length() {
     let k =
