@@ -3,7 +3,12 @@
 
 use avoharvest::config::Config;
 use avoharvest::perception::pose::{estimate, PoseSettings, Roi};
-use avoharvest_sitl::orchard::{camera_pose, render, Scene};
+use avoharvest_sitl::orchard::{camera_pose, render, Frame, Scene};
+
+/// The renderer's own mask of fruit `id` in `frame`: an upper bound for a detector's.
+fn exact_mask(frame: &Frame, id: usize) -> Vec<bool> {
+    frame.fruit_id.iter().map(|&i| i == id as u16 + 1).collect()
+}
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -27,11 +32,7 @@ fn centre_error_on_rendered_frames_with_and_without_the_surface_correction() {
             &camera_pose([0.0; 3], [0.0; 3]),
         );
         for t in frame.truth.iter().filter(|t| t.visible_fraction > 0.5) {
-            let mask: Vec<bool> = frame
-                .fruit_id
-                .iter()
-                .map(|&i| i == t.id as u16 + 1)
-                .collect();
+            let mask = exact_mask(&frame, t.id);
             let c = nalgebra::Vector3::from(t.center_cam_m);
             for (s, out) in [(&corrected, &mut with), (&plain, &mut without)] {
                 if let Ok(p) = estimate(&mask, &frame.depth_mm, 0.001, &k, Roi(Some(t.bbox_px)), s)
@@ -71,11 +72,7 @@ fn the_longest_side_of_the_box_measures_a_whole_fruits_length() {
         let scene = Scene::generate(seed, 6);
         let frame = render(&scene, &k, &camera_pose([0.0; 3], [0.0; 3]));
         for t in frame.truth.iter().filter(|t| t.visible_fraction > 0.9) {
-            let mask: Vec<bool> = frame
-                .fruit_id
-                .iter()
-                .map(|&i| i == t.id as u16 + 1)
-                .collect();
+            let mask = exact_mask(&frame, t.id);
             if let Ok(p) = estimate(&mask, &frame.depth_mm, 0.001, &k, Roi(Some(t.bbox_px)), &s) {
                 let f = &scene.fruits[t.id];
                 let longest = p.extents_m.iter().copied().fold(0.0, f64::max);

@@ -921,8 +921,9 @@ impl Sequence {
                     time_ms: t,
                 });
                 let tol = self.cfg.tool_tolerance_deg;
+                // Closing, a reading within `tol` of the goal closed on nothing (`closing_to`).
                 let accept = if closing {
-                    (deg * self.cfg.close_accept, deg + tol)
+                    (deg * self.cfg.close_accept, deg - tol)
                 } else {
                     (deg - tol, deg + tol)
                 };

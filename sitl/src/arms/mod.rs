@@ -510,32 +510,31 @@ impl HarvestPhysics {
             .min_by(|a, b| a.1.total_cmp(&b.1))
     }
 
-    /// What the jaw at `jaw` (NED) closes on, closing now: the nearest peduncle within
-    /// [`NEAR_MM`] (its body, how far from the stem end the jaw is along it, m) and whether
-    /// it holds it. `None` with no fruit that near.
-    fn jaw_contact(&self, jaw: &Point3<f64>) -> Option<(usize, f64, bool)> {
+    /// What the jaw at `jaw` (NED) closes on, closing now: the nearest peduncle (its body, the
+    /// jaw's distance from its axis in mm, how far from the stem end the jaw is along it in
+    /// m) and whether it holds it. `None` with no fruit left.
+    fn jaw_contact(&self, jaw: &Point3<f64>) -> Option<(usize, f64, f64, bool)> {
         let margin_mm = (JAW_OPENING_MM - 2000.0 * PEDUNCLE_RADIUS_M) / 2.0;
-        let (i, _) = self
-            .nearest(|b| b.fruit.peduncle_nearest(jaw).0)
-            .filter(|&(_, d)| d * 1000.0 <= NEAR_MM)?;
+        let (i, _) = self.nearest(|b| b.fruit.peduncle_nearest(jaw).0)?;
         let fruit = &self.fruits[i].fruit;
         let (d, along) = fruit.peduncle_nearest(jaw);
         let inside = (JAW_HALF_WIDTH_MM / 1000.0
             ..=fruit.peduncle_length_m() - JAW_HALF_WIDTH_MM / 1000.0)
             .contains(&along);
-        Some((i, along, inside && d * 1000.0 <= margin_mm))
+        let d_mm = d * 1000.0;
+        Some((i, d_mm, along, inside && d_mm <= margin_mm))
     }
 
     fn close_jaw(&mut self, t: Timestamp, jaw: &Point3<f64>) {
-        let near = self.nearest(|b| b.fruit.peduncle_nearest(jaw).0);
+        let near = self.jaw_contact(jaw);
         let mut closing = JawClosing {
             t,
             fruit: None,
-            error_mm: near.map_or(f64::INFINITY, |(_, d)| d * 1000.0),
+            error_mm: near.map_or(f64::INFINITY, |c| c.1),
             held: false,
             slipped: false,
         };
-        if let Some((i, along, held)) = self.jaw_contact(jaw) {
+        if let Some((i, _, along, held)) = near.filter(|c| c.1 <= NEAR_MM) {
             let body = &mut self.fruits[i];
             closing.fruit = Some(body.fruit.id);
             closing.held = held;
@@ -644,7 +643,7 @@ impl HarvestPhysics {
         let jaw = Point3::from(self.jaw.translation.vector);
         ToolStops {
             jaw: self.clamp.is_some()
-                || (!self.jaw_closed && self.jaw_contact(&jaw).is_some_and(|c| c.2)),
+                || (!self.jaw_closed && self.jaw_contact(&jaw).is_some_and(|c| c.3)),
             fingers: self.held.is_some()
                 || (!self.fingers_closed
                     && self.hand_contact(self.t).is_some_and(|c| c.1.captured)),

@@ -140,6 +140,9 @@ pub struct Readout {
     fingers_closed_deg: f64,
     /// The jaw angle at which it is closed on a peduncle (deg): the sequence's.
     jaw_closed_deg: f64,
+    /// What a held peduncle puts in the way of each jaw servo, and a fruit in the iris in the
+    /// fingers' ([`Readout::obstruct`]).
+    obstacles: [Vec<(u8, Obstacle)>; 2],
 }
 
 impl Readout {
@@ -150,11 +153,33 @@ impl Readout {
         fingers_closed_deg: f64,
         jaw_closed_deg: f64,
     ) -> Self {
+        // At HELD_CLOSURE of the closing angle, blocking the servo's closing direction.
+        let obstacles = [
+            (Joint::Jaw, jaw_closed_deg),
+            (Joint::Fingers, fingers_closed_deg),
+        ]
+        .map(|(joint, closed_deg)| {
+            let (Ok(open), Ok(held)) = (
+                map.targets(joint, 0.0),
+                map.targets(joint, HELD_CLOSURE * closed_deg),
+            ) else {
+                return Vec::new();
+            };
+            open.into_iter()
+                .zip(held)
+                .map(|((id, from), (_, at))| {
+                    let toward = (f64::from(at) - f64::from(from)).signum();
+                    let units = f64::from(at);
+                    (id, Obstacle { units, toward })
+                })
+                .collect()
+        });
         Self {
             servos,
             map,
             fingers_closed_deg,
             jaw_closed_deg,
+            obstacles,
         }
     }
 
@@ -176,23 +201,9 @@ impl Readout {
     /// Puts what the physics says stops each tool ([`HarvestPhysics::tool_stops`]) in its
     /// servos' way at [`HELD_CLOSURE`] of the sequence's closing angle, or takes it away.
     pub fn obstruct(&self, stops: ToolStops) {
-        for (joint, closed_deg, blocked) in [
-            (Joint::Jaw, self.jaw_closed_deg, stops.jaw),
-            (Joint::Fingers, self.fingers_closed_deg, stops.fingers),
-        ] {
-            let (Ok(open), Ok(held)) = (
-                self.map.targets(joint, 0.0),
-                self.map.targets(joint, HELD_CLOSURE * closed_deg),
-            ) else {
-                continue;
-            };
-            for ((id, from), (_, at)) in open.into_iter().zip(held) {
-                let toward = (f64::from(at) - f64::from(from)).signum();
-                let obstacle = Obstacle {
-                    units: f64::from(at),
-                    toward,
-                };
-                self.servos.obstruct(id, blocked.then_some(obstacle));
+        for (obstacles, blocked) in self.obstacles.iter().zip([stops.jaw, stops.fingers]) {
+            for (id, obstacle) in obstacles {
+                self.servos.obstruct(*id, blocked.then_some(*obstacle));
             }
         }
     }
