@@ -17,6 +17,11 @@ struct Model {
     /// moved 8 mm sideways.
     same: [Correction; 2],
     near: [Correction; 2],
+    /// The fixer's touch-ups: from `same`'s staging pose with the fruit where it was planned,
+    /// from there with the fruit moved by `near_mm` meanwhile, and from `near`'s with it there.
+    touched: Correction,
+    touched_to_near: Correction,
+    touched_near: Correction,
     /// The 8 mm move (arm frame, mm).
     near_mm: Vector3<f64>,
 }
@@ -49,9 +54,21 @@ fn model() -> &'static Model {
                 .unwrap()
         };
         let near_mm = Vector3::new(0.0, 8.0, 0.0);
+        let same = ArmId::ALL.map(|a| correct(a, Vector3::zeros()));
+        let near = ArmId::ALL.map(|a| correct(a, near_mm));
+        let touch = |from: &Correction, d: Vector3<f64>| {
+            let ped = planner.peduncle_rule(&(fruit + d), &level);
+            let staged = [plan.gripper.approach, from.staging];
+            planner
+                .touch_up(ArmId::Fixer, from, &(fruit + d), &ped, &level, staged)
+                .unwrap()
+        };
         Model {
-            same: ArmId::ALL.map(|a| correct(a, Vector3::zeros())),
-            near: ArmId::ALL.map(|a| correct(a, near_mm)),
+            touched: touch(&same[1], Vector3::zeros()),
+            touched_to_near: touch(&same[1], near_mm),
+            touched_near: touch(&near[1], near_mm),
+            same,
+            near,
             near_mm,
             plan,
             home,
@@ -90,6 +107,9 @@ struct Arms {
     /// What each correction answers, in order (the fruit where it was planned when none is
     /// left).
     corrections: VecDeque<Correction>,
+    /// What each touch-up answers, in order (re-staged where the fixer stands when none is
+    /// left).
+    touch_ups: VecDeque<Result<Correction, String>>,
     /// This many corrections asked for are refused first (the fruit out of reach from where
     /// the vehicle is).
     refuse: usize,
@@ -118,6 +138,7 @@ impl Arms {
             lost: 0..0,
             reads: 0,
             corrections: VecDeque::new(),
+            touch_ups: VecDeque::new(),
             refuse: 0,
             abort_at_s: None,
             empty: None,
@@ -262,6 +283,11 @@ fn run_with(
                         .pop_front()
                         .unwrap_or_else(|| m.same[idx(arm)].clone()),
                 ))),
+                Action::TouchUp { .. } => Some(match arms.touch_ups.pop_front() {
+                    Some(Ok(c)) => Feedback::Corrected(Box::new(c)),
+                    Some(Err(why)) => Feedback::Refused(why),
+                    None => Feedback::Corrected(Box::new(m.touched.clone())),
+                }),
             };
             if let Some(fb) = fb {
                 todo.extend(seq.feedback(fb, now));
@@ -414,6 +440,25 @@ fn a_full_harvest_runs_every_step_in_order_and_ends_home() {
         }
         other => panic!("{other:?}"),
     }
+    // The fixer, staged, is touched up once before its jaw closes.
+    let touch_ups: Vec<f64> = r
+        .actions
+        .iter()
+        .filter(|(_, a)| {
+            matches!(
+                a,
+                Action::TouchUp {
+                    arm: ArmId::Fixer,
+                    ..
+                }
+            )
+        })
+        .map(|(t, _)| *t)
+        .collect();
+    assert!(
+        touch_ups.len() == 1 && fixer_stage_t < touch_ups[0] && touch_ups[0] <= jaw + 1e-9,
+        "{touch_ups:?} {fixer_stage_t} {jaw}"
+    );
     // One servo command per trajectory segment, never a longer time than the plan's.
     let plan_s = model().plan.duration_s;
     assert!(r.steps.last().unwrap().0 < plan_s + 10.0);
@@ -430,7 +475,7 @@ fn without_compensation_nothing_is_re_planned() {
     assert!(!r
         .actions
         .iter()
-        .any(|(_, a)| matches!(a, Action::Correct { .. })));
+        .any(|(_, a)| matches!(a, Action::Correct { .. } | Action::TouchUp { .. })));
 }
 
 #[test]
@@ -686,16 +731,68 @@ fn corrections_re_stage_both_arms_on_a_fruit_that_moved_and_come_back_out() {
     let m = model();
     let mut arms = Arms::new(m.home);
     arms.corrections = [m.near[1].clone(), m.near[0].clone()].into();
+    arms.touch_ups = [Ok(m.touched_near.clone())].into();
     let r = run(SequenceConfig::default(), arms, None);
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
-    // Each arm staged where its correction put it: on the moved fruit, not the planned one.
+    // Each arm staged where its correction put it: on the moved fruit, not the planned one
+    // (the fixer's touch-up, the fruit still there, keeps it where it stands).
     let fixer = last_command_before(&r, ArmId::Fixer, "Jaw to 50 deg");
-    assert_eq!(fixer, m.near[1].staging);
+    assert!(max_delta(&fixer, &m.near[1].staging) < 1e-6, "{fixer:?}");
     let gripper = last_command_before(&r, ArmId::Gripper, "Fingers to 80 deg");
     assert_eq!(gripper, m.near[0].staging);
     let moved = m.near[0].staging_mm - m.plan.gripper.staging_mm;
     assert!((moved - m.near_mm).norm() < 1.0, "{moved:?}");
     // Out again to where each waited, then the plan's own later phases: both end home.
+    assert_home(&r);
+}
+
+/// Largest single-joint difference (rad).
+fn max_delta(a: &Joints, b: &Joints) -> f64 {
+    a.iter()
+        .zip(b.iter())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn the_staged_fixer_is_touched_up_on_a_fruit_that_moved_meanwhile() {
+    let m = model();
+    // The fruit moved 8 mm in the arm frame while the fixer moved in (the vehicle drifted).
+    let mut arms = Arms::new(m.home);
+    arms.touch_ups = [Ok(m.touched_to_near.clone())].into();
+    let r = run(SequenceConfig::default(), arms, None);
+    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
+    let names: Vec<&str> = r.steps.iter().map(|(_, s)| s.as_str()).collect();
+    let at = |w: &str| names.iter().position(|n| *n == w).unwrap();
+    assert!(
+        at("fixer Stage") < at("fixer touch-up") && at("fixer touch-up") < at("Jaw to 50 deg"),
+        "{names:?}"
+    );
+    // A short direct move from where the fixer staged, onto the moved peduncle; the jaw
+    // closes there.
+    let t = &m.touched_to_near;
+    assert_eq!(t.stage.points.len(), 2, "{:?}", t.stage);
+    assert!(max_delta(&t.stage.points[0].1, &m.same[1].staging) < 1e-9);
+    let moved = t.staging_mm - m.same[1].staging_mm;
+    assert!((moved - m.near_mm).norm() < 1.0, "{moved:?}");
+    let fixer = last_command_before(&r, ArmId::Fixer, "Jaw to 50 deg");
+    assert_eq!(fixer, t.staging);
+    // Its way out ends where the fixer waited before moving in, so the plan's later phases
+    // start where they were planned to: both arms end home.
+    assert!(max_delta(&t.retreat.last(), &m.same[1].retreat.last()) < 1e-9);
+    assert!(max_delta(&t.retreat.points[0].1, &t.staging) < 1e-9);
+    assert_home(&r);
+}
+
+#[test]
+fn a_refused_touch_up_closes_the_jaw_where_the_fixer_stands() {
+    let m = model();
+    let mut arms = Arms::new(m.home);
+    arms.touch_ups = [Err("the way in is blocked from here".into())].into();
+    let r = run(SequenceConfig::default(), arms, None);
+    assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
+    let fixer = last_command_before(&r, ArmId::Fixer, "Jaw to 50 deg");
+    assert!(max_delta(&fixer, &m.same[1].staging) < 1e-9, "{fixer:?}");
     assert_home(&r);
 }
 
@@ -1002,10 +1099,18 @@ fn the_fixer_moves_in_only_where_the_gripper_could_then_reach_the_fruit_from_the
         target.correct(&planner, &mounting, pose, ArmId::Fixer, plan, standing)
     };
     assert!(correct(&planned).is_ok());
+    // Its touch-up, from where that correction staged it, is held to the same rule.
+    let from = correct(&planned).unwrap();
+    let staged = [plan.gripper.approach, from.staging];
+    let touch = |pose: &VehiclePose| {
+        let still = Vector3::zeros();
+        let (fixer, p) = (ArmId::Fixer, plan);
+        target.touch_up_moving(&planner, &mounting, pose, &still, fixer, p, &from, staged)
+    };
     // The vehicle wanders about its hold point: somewhere the jaw could still reach the
     // peduncle but the gripper could not reach the fruit hanging from it. There the fixer's
-    // correction is refused, naming the gripper.
-    let mut refused = 0;
+    // correction, and its touch-up, are refused, naming the gripper.
+    let (mut refused, mut touch_refused) = (0, 0);
     for dir in [Vector3::x(), -Vector3::x(), Vector3::y(), -Vector3::y()] {
         for mm in (5..=150).step_by(5) {
             let pose = VehiclePose {
@@ -1026,9 +1131,24 @@ fn the_fixer_moves_in_only_where_the_gripper_could_then_reach_the_fruit_from_the
                 assert!(why.starts_with("the gripper could not then reach"), "{why}");
                 refused += 1;
             }
+            let alone = planner.touch_up(
+                ArmId::Fixer,
+                &from,
+                &fruit,
+                &peduncle,
+                &pose.attitude,
+                staged,
+            );
+            if let (Ok(_), Err(why)) = (alone, touch(&pose)) {
+                assert!(why.starts_with("the gripper could not then reach"), "{why}");
+                touch_refused += 1;
+            }
         }
     }
-    assert!(refused > 0);
+    assert!(
+        refused > 0 && touch_refused > 0,
+        "{refused} {touch_refused}"
+    );
 }
 
 #[test]
@@ -1049,19 +1169,10 @@ fn on_a_drifting_vehicle_the_jaw_is_aimed_where_the_stem_will_be_when_it_closes(
         ArmId::Fixer => [plan.gripper.approach, plan.fixer.approach],
         ArmId::Gripper => [plan.gripper.approach, plan.fixer.staging],
     };
-    let close_s = 0.3;
+    let close_s = planner.config().pauses.fixer_close_s;
     let moving = |arm, vel: &Vector3<f64>| {
         target
-            .correct_moving(
-                &planner,
-                &mounting,
-                &pose,
-                vel,
-                close_s,
-                arm,
-                plan,
-                standing(arm),
-            )
+            .correct_moving(&planner, &mounting, &pose, vel, arm, plan, standing(arm))
             .unwrap()
     };
     let still = Vector3::zeros();
@@ -1094,4 +1205,56 @@ fn on_a_drifting_vehicle_the_jaw_is_aimed_where_the_stem_will_be_when_it_closes(
         moving(ArmId::Gripper, &drift),
         moving(ArmId::Gripper, &still)
     );
+    // Staged, the fixer is touched up from a pose seen after its move in: a short move
+    // that leads by its own time and the jaw's closing only.
+    let staged = [plan.gripper.approach, led.staging];
+    let later = VehiclePose {
+        ned_m: pose.ned_m + drift * lead_s,
+        ..pose
+    };
+    let touch = |vel: &Vector3<f64>| {
+        target
+            .touch_up_moving(
+                &planner,
+                &mounting,
+                &later,
+                vel,
+                ArmId::Fixer,
+                plan,
+                &led,
+                staged,
+            )
+            .unwrap()
+    };
+    let t = touch(&drift);
+    let t_lead = t.stage.duration_s() + close_s;
+    assert!(
+        t.stage.duration_s() < 0.5 * led.stage.duration_s(),
+        "{t:?} after {led:?}"
+    );
+    let then = mounting.to_arm(&later.ahead(&drift, t_lead), &target.peduncle_ned) * 1e3;
+    assert!(
+        (t.staging_mm - then).norm() < 1.0,
+        "{:?} vs {then:?}",
+        t.staging_mm
+    );
+    // Held still, the touch-up stages on the stem as it is at that pose.
+    let still_touch = touch(&still);
+    let there = mounting.to_arm(&later, &target.peduncle_ned) * 1e3;
+    assert!((still_touch.staging_mm - there).norm() < 1.0);
+    // A target out of reach from the staging pose is refused, not reached for.
+    let far = target.touch_up_moving(
+        &planner,
+        &mounting,
+        &VehiclePose {
+            ned_m: later.ned_m + Vector3::new(-0.3, 0.0, 0.0),
+            ..later
+        },
+        &still,
+        ArmId::Fixer,
+        plan,
+        &led,
+        staged,
+    );
+    assert!(far.is_err(), "{far:?}");
 }

@@ -53,6 +53,25 @@ impl Surroundings for Around<'_> {
             )
             .map_err(|e| e.to_string())
     }
+    fn touch_up(
+        &mut self,
+        arm: ArmId,
+        _plan: &BimanualPlan,
+        from: &Correction,
+        standing: [Joints; 2],
+    ) -> Result<Correction, String> {
+        // Still standing: the arm is re-staged where it stages already.
+        self.planner
+            .touch_up(
+                arm,
+                from,
+                &from.staging_mm,
+                &from.staging_mm,
+                &UnitQuaternion::identity(),
+                standing,
+            )
+            .map_err(|e| e.to_string())
+    }
     fn pace(&mut self) {
         self.clock.advance(Duration::from_millis(10));
     }

@@ -48,6 +48,22 @@ fn a_short_mission_harvests_reports_and_lands() {
             f.companion
         );
     }
+    // Every attempt's aim is checked against the true fruit it went for: within a fruit's
+    // size of it (not another fruit's), and near the stem (the jaw holds within 16 mm) on
+    // at least one.
+    let aims: Vec<[f64; 2]> = s
+        .fruits
+        .iter()
+        .flat_map(|f| {
+            assert_eq!(f.aims.len(), f.attempts.len(), "fruit {}", f.id);
+            f.aims.iter().map(|a| [a.centre_mm, a.grasp_to_stem_mm])
+        })
+        .collect();
+    assert!(
+        !aims.is_empty() && aims.iter().flatten().all(|e| (0.0..100.0).contains(e)),
+        "{aims:?}"
+    );
+    assert!(aims.iter().any(|a| a[1] <= 16.0), "{aims:?}");
     // The budget (2 fruits) ended the station: the companion harvested no more than that.
     assert!(s.companion_harvested <= 2);
     // It took off, flew to the station, looked, harvested and landed.

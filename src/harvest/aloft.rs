@@ -7,7 +7,8 @@
 //! estimated for the frame's capture) until the fixer's jaw closes on the peduncle; from then
 //! the fruit hangs from the jaw ([`Target::in_arm_frame`]). A correction re-expresses them in the arm
 //! frame at the latest pose, so the arms follow the vehicle's attitude and drift; the fixer's
-//! at the pose the vehicle's velocity will have brought it to when the jaw closes.
+//! at the pose the vehicle's velocity will have brought it to when the jaw closes, and once
+//! more, touched up from its staging pose, just before the jaw closes.
 
 use nalgebra::{Point3, Vector3};
 use std::time::Duration;
@@ -89,22 +90,41 @@ impl Target {
         };
         let c = moved(arm, standing).map_err(|e| e.to_string())?;
         if arm == ArmId::Fixer {
-            let mut held = standing;
-            held[ArmId::Fixer as usize] = c.staging;
-            moved(ArmId::Gripper, held).map_err(|e| {
-                format!("the gripper could not then reach the fruit hanging from the jaw: {e}")
-            })?;
+            self.gripper_follows(planner, mounting, pose, plan, standing, &c)?;
         }
         Ok(c)
     }
 
+    /// Refuses a fixer staging `c` (from `standing`) unless the gripper could then correct
+    /// its move in of `plan` to the fruit hanging from the jaw there.
+    fn gripper_follows(
+        &self,
+        planner: &Planner<'_>,
+        mounting: &Mounting,
+        pose: &VehiclePose,
+        plan: &BimanualPlan,
+        standing: [Joints; 2],
+        c: &Correction,
+    ) -> Result<(), String> {
+        let mut held = standing;
+        held[ArmId::Fixer as usize] = c.staging;
+        let gripper = ArmId::Gripper;
+        let (fruit_mm, peduncle_mm) =
+            self.in_arm_frame(planner.robot(), mounting, pose, gripper, &c.staging);
+        planner
+            .correct(gripper, plan, &fruit_mm, &peduncle_mm, &pose.attitude, held)
+            .map(|_| ())
+            .map_err(|e| {
+                format!("the gripper could not then reach the fruit hanging from the jaw: {e}")
+            })
+    }
+
     /// As [`Target::correct`] on a vehicle moving at `vel_mps` (local NED) from `pose`: the
     /// fixer's move in aims where the grasp point will be in the arm frame when the jaw has
-    /// closed, the move's time and the jaw's closing time (`close_s`) after `pose`. The
-    /// peduncle hangs still in the world while the vehicle drifts on: aimed where it was at
-    /// the correction, the jaw closed 4.5-21 mm off the stem on the hovering bench (it holds
-    /// within 16 mm). The gripper needs no lead: the fruit it aims at hangs from the jaw,
-    /// which moves with the vehicle.
+    /// closed, the move's time and the jaw's closing time (the planner's `fixer_close_s`)
+    /// after `pose`. The
+    /// peduncle hangs still in the world while the vehicle drifts on. The gripper needs no
+    /// lead: the fruit it aims at hangs from the jaw, which moves with the vehicle.
     #[allow(clippy::too_many_arguments)]
     pub fn correct_moving(
         &self,
@@ -112,23 +132,87 @@ impl Target {
         mounting: &Mounting,
         pose: &VehiclePose,
         vel_mps: &Vector3<f64>,
-        close_s: f64,
         arm: ArmId,
         plan: &BimanualPlan,
         standing: [Joints; 2],
     ) -> Result<Correction, String> {
-        let mut c = self.correct(planner, mounting, pose, arm, plan, standing)?;
-        if arm != ArmId::Fixer || *vel_mps == Vector3::zeros() {
-            return Ok(c);
-        }
-        // The lead depends on the move, the move on the lead: twice brings them together
-        // (to well under a millimetre at hover speeds).
-        for _ in 0..2 {
-            let ahead = pose.ahead(vel_mps, c.stage.duration_s() + close_s);
-            c = self.correct(planner, mounting, &ahead, arm, plan, standing)?;
-        }
-        Ok(c)
+        let at = |p: &VehiclePose| self.correct(planner, mounting, p, arm, plan, standing);
+        led(planner, arm, pose, vel_mps, at)
     }
+
+    /// `arm`, standing at the staging pose of its correction `from`, re-staged
+    /// ([`Planner::touch_up`]) on this fruit as it is at `pose` on a vehicle moving at
+    /// `vel_mps`, led as [`Target::correct_moving`] leads (the touch-up's own time and
+    /// the jaw's closing ahead). Made at the staging pose, it sees the drift and tilt of the move in
+    /// itself, which a lead from before the move could only extrapolate. Refused, as the
+    /// fixer's correction is, where the gripper could not then reach the fruit of `plan`
+    /// hanging from the jaw.
+    #[allow(clippy::too_many_arguments)]
+    pub fn touch_up_moving(
+        &self,
+        planner: &Planner<'_>,
+        mounting: &Mounting,
+        pose: &VehiclePose,
+        vel_mps: &Vector3<f64>,
+        arm: ArmId,
+        plan: &BimanualPlan,
+        from: &Correction,
+        standing: [Joints; 2],
+    ) -> Result<Correction, String> {
+        let robot = planner.robot();
+        let fixer = &standing[ArmId::Fixer as usize];
+        let at = |p: &VehiclePose| {
+            let (fruit_mm, peduncle_mm) = self.in_arm_frame(robot, mounting, p, arm, fixer);
+            let c = planner
+                .touch_up(arm, from, &fruit_mm, &peduncle_mm, &p.attitude, standing)
+                .map_err(|e| e.to_string())?;
+            if arm == ArmId::Fixer {
+                self.gripper_follows(planner, mounting, p, plan, standing, &c)?;
+            }
+            Ok(c)
+        };
+        led(planner, arm, pose, vel_mps, at)
+    }
+}
+
+/// `at(pose)`, then, for the fixer on a moving vehicle, `at` the pose `vel_mps` brings the
+/// vehicle to when the move `at` gives has run and the jaw has closed (`planner`'s
+/// `fixer_close_s`). The lead depends on the move, the move on the lead: twice brings them
+/// together (to well under a millimetre at hover speeds).
+fn led(
+    planner: &Planner<'_>,
+    arm: ArmId,
+    pose: &VehiclePose,
+    vel_mps: &Vector3<f64>,
+    at: impl Fn(&VehiclePose) -> Result<Correction, String>,
+) -> Result<Correction, String> {
+    let close_s = planner.config().pauses.fixer_close_s;
+    let mut c = at(pose)?;
+    if arm != ArmId::Fixer || *vel_mps == Vector3::zeros() {
+        return Ok(c);
+    }
+    for _ in 0..2 {
+        c = at(&pose.ahead(vel_mps, c.stage.duration_s() + close_s))?;
+    }
+    Ok(c)
+}
+
+/// The vehicle's pose brought up to now and its velocity (local NED, m/s), for a correction
+/// to lead from: the newest position sample carried forward at its velocity (when the
+/// telemetry lags more than the link extrapolates, the pose at that sample), zero velocity
+/// without one. In flight and on the hovering bench alike.
+pub fn pose_and_velocity(link: &LinkHandle) -> Result<(VehiclePose, Vector3<f64>), String> {
+    let pose = link
+        .pose_at(link.now())
+        .or_else(|e| match link.latest_position() {
+            Some(p) => link.pose_at(p.t),
+            None => Err(e),
+        })
+        .map_err(|e| format!("no vehicle pose: {e}"))?;
+    let (vel, since_s) = link.latest_position().map_or((Vector3::zeros(), 0.0), |p| {
+        (p.vel_mps, link.now().secs_since(p.t).max(0.0))
+    });
+    Ok((pose.ahead(&vel, since_s), vel))
 }
 
 /// A harvest in flight.
@@ -178,18 +262,6 @@ impl<'a> Aloft<'a> {
     pub fn stopped(&self) -> Option<&Stopped> {
         self.stopped.as_ref()
     }
-
-    /// The pose now or, when the telemetry lags more than the link extrapolates, at its newest
-    /// sample.
-    fn latest_pose(&self) -> Result<VehiclePose, String> {
-        let link = self.link;
-        link.pose_at(link.now())
-            .or_else(|e| match link.latest_position() {
-                Some(p) => link.pose_at(p.t),
-                None => Err(e),
-            })
-            .map_err(|e| format!("no vehicle pose: {e}"))
-    }
 }
 
 impl Surroundings for Aloft<'_> {
@@ -216,24 +288,23 @@ impl Surroundings for Aloft<'_> {
         plan: &BimanualPlan,
         standing: [Joints; 2],
     ) -> Result<Correction, String> {
-        let pose = self.latest_pose()?;
-        // The pose holds the newest position sample: brought up to now at its velocity.
-        let (vel, since_s) = self
-            .link
-            .latest_position()
-            .map_or((Vector3::zeros(), 0.0), |p| {
-                (p.vel_mps, self.link.now().secs_since(p.t).max(0.0))
-            });
-        self.target.correct_moving(
-            self.planner,
-            self.mounting,
-            &pose.ahead(&vel, since_s),
-            &vel,
-            self.planner.config().pauses.fixer_close_s,
-            arm,
-            plan,
-            standing,
-        )
+        let (pose, vel) = pose_and_velocity(self.link)?;
+        let (planner, mounting) = (self.planner, self.mounting);
+        self.target
+            .correct_moving(planner, mounting, &pose, &vel, arm, plan, standing)
+    }
+
+    fn touch_up(
+        &mut self,
+        arm: ArmId,
+        plan: &BimanualPlan,
+        from: &Correction,
+        standing: [Joints; 2],
+    ) -> Result<Correction, String> {
+        let (pose, vel) = pose_and_velocity(self.link)?;
+        let (planner, mounting) = (self.planner, self.mounting);
+        let t = &self.target;
+        t.touch_up_moving(planner, mounting, &pose, &vel, arm, plan, from, standing)
     }
 
     fn pace(&mut self) {

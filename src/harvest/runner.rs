@@ -24,6 +24,15 @@ pub trait Surroundings {
         plan: &BimanualPlan,
         standing: [Joints; 2],
     ) -> Result<Correction, String>;
+    /// `arm`, standing at the staging pose of its correction `from`, re-staged on the fruit
+    /// re-expressed from the latest vehicle pose (see [`Action::TouchUp`]).
+    fn touch_up(
+        &mut self,
+        arm: ArmId,
+        plan: &BimanualPlan,
+        from: &Correction,
+        standing: [Joints; 2],
+    ) -> Result<Correction, String>;
     /// Lets time pass between two looks at the sequence (sleeps on the real clock; advances
     /// a simulated one).
     fn pace(&mut self);
@@ -96,6 +105,15 @@ fn carry_out(
             plan,
             standing,
         } => Some(match around.correct(arm, &plan, standing) {
+            Ok(c) => Feedback::Corrected(Box::new(c)),
+            Err(e) => Feedback::Refused(e),
+        }),
+        Action::TouchUp {
+            arm,
+            plan,
+            from,
+            standing,
+        } => Some(match around.touch_up(arm, &plan, &from, standing) {
             Ok(c) => Feedback::Corrected(Box::new(c)),
             Err(e) => Feedback::Refused(e),
         }),

@@ -2,9 +2,12 @@
 //! arms approach (together where the plan says so); the fixer stages on the peduncle and
 //! closes; after `AVO_FIX_DELAY` the gripper stages on the fruit, closes its iris and twists
 //! the wrist; the gripper retreats with the fruit, the fixer lets go and backs out, the
-//! gripper drops the fruit, and both go home (together where the plan says so). A move of
-//! both arms is one [`crate::harvest::moves::Move`]: both arms meet each waypoint before
-//! either goes on, so they keep the clock the planner checked them on.
+//! gripper drops the fruit, and both go home (together where the plan says so). With
+//! compensation on, each arm's move in is corrected from the latest vehicle pose first, and
+//! the fixer, once staged, is touched up once more from the pose then, just before its jaw
+//! closes (a short move; refused, the jaw closes where the arm stands). A move of both arms
+//! is one [`crate::harvest::moves::Move`]: both arms meet each waypoint before either goes
+//! on, so they keep the clock the planner checked them on.
 //!
 //! In: a [`BimanualPlan`], the time ([`Sequence::tick`]), what the runner observed
 //! ([`Feedback`]: read-backs, a corrected move, a servo error) and aborts. Out: [`Action`]s for
@@ -145,6 +148,20 @@ pub enum Action {
         /// Where the arms stand (gripper, fixer): the ends of the moves verified so far.
         standing: [Joints; 2],
     },
+    /// Re-express the fruit with the latest vehicle pose once more, `arm` standing at the
+    /// staging pose of its correction `from`, and re-stage it there
+    /// ([`crate::plan::Planner::touch_up`]); answer with [`Feedback::Corrected`] or
+    /// [`Feedback::Refused`] (the tool then closes where the arm stands).
+    TouchUp {
+        /// The arm about to close its tool.
+        arm: ArmId,
+        /// The plan being run.
+        plan: Box<BimanualPlan>,
+        /// Its correction, whose staging pose it stands at.
+        from: Box<Correction>,
+        /// Where the arms stand (gripper, fixer).
+        standing: [Joints; 2],
+    },
 }
 
 /// What the runner observed.
@@ -214,6 +231,8 @@ enum Op {
     Wait(f64),
     /// Correct this arm's move in, from where it waits.
     Correct(ArmId),
+    /// Re-stage this arm, standing at its corrected staging pose, just before its tool closes.
+    TouchUp(ArmId),
     /// Open these tools at once, then read each back open ([`Op::Opened`]).
     Release(Vec<Tool>),
     /// A tool commanded open (by a release or when the stow began), read back until it is
@@ -236,6 +255,7 @@ impl Op {
             Op::Tool { tool, deg, .. } => format!("{tool:?} to {deg:.0} deg"),
             Op::Wait(s) => format!("wait {s:.2} s"),
             Op::Correct(a) => format!("{} correction", a.name()),
+            Op::TouchUp(a) => format!("{} touch-up", a.name()),
             Op::Opened(tool, _) => format!("{tool:?} open"),
             Op::Release(tools) => {
                 return tools
@@ -288,6 +308,11 @@ enum State {
         arm: ArmId,
         answer_by: Timestamp,
         give_up_at: Timestamp,
+    },
+    /// A touch-up asked for: its answer is due by `answer_by`.
+    TouchingUp {
+        arm: ArmId,
+        answer_by: Timestamp,
     },
     /// A refused correction, asked again at `at`.
     Recorrect {
@@ -405,11 +430,16 @@ impl Sequence {
                 }
                 (ArmId::Fixer, Phase::Stage) => {
                     // The fruit hangs still in the world while the vehicle moves: the fixer
-                    // too moves in from where the vehicle is now.
+                    // too moves in from where the vehicle is now, and is re-staged once
+                    // more from there before the jaw closes (the vehicle drifted and tilted
+                    // meanwhile; the jaw holds within 16 mm of the stem).
                     if cfg.compensate {
                         ops.push_back(Op::Correct(ArmId::Fixer));
                     }
                     ops.push_back(arm(step));
+                    if cfg.compensate {
+                        ops.push_back(Op::TouchUp(ArmId::Fixer));
+                    }
                     ops.push_back(close(Tool::Jaw, cfg.jaw_closed_deg));
                 }
                 (ArmId::Fixer, Phase::Retreat) => {
@@ -570,6 +600,20 @@ impl Sequence {
                 self.corrected[arm as usize] = Some(*c);
                 self.state = State::Next;
             }
+            (Feedback::Corrected(c), State::TouchingUp { arm, .. }) => {
+                // Its move runs (and is undone) as any arm move; its retreat is the way out.
+                let mv = Move::new(vec![(arm, c.stage.clone())]);
+                self.corrected[arm as usize] = Some(*c);
+                self.start_motion(Some(mv), now);
+            }
+            (Feedback::Refused(why), State::TouchingUp { arm, .. }) => {
+                // Closing where the arm stands is what it would have done without one.
+                tracing::debug!(
+                    "{} touch-up refused, closing where it stands: {why}",
+                    arm.name()
+                );
+                self.state = State::Next;
+            }
             (
                 Feedback::Refused(why),
                 State::Correcting {
@@ -626,6 +670,7 @@ impl Sequence {
             State::Correcting { arm, .. } | State::Recorrect { arm, .. } => {
                 format!("{} correction", arm.name())
             }
+            State::TouchingUp { arm, .. } => format!("{} touch-up", arm.name()),
             _ => "sequence".into(),
         }
     }
@@ -868,6 +913,11 @@ impl Sequence {
                     self.fail("correction: no answer".into(), now, out);
                 }
             }
+            State::TouchingUp { answer_by, .. } => {
+                if now >= answer_by {
+                    self.fail("touch-up: no answer".into(), now, out);
+                }
+            }
             State::Recorrect {
                 arm,
                 at,
@@ -957,6 +1007,22 @@ impl Sequence {
                 let give_up_at = now.offset_secs(self.cfg.reach_wait_s);
                 self.ask_correction(arm, give_up_at, now, out);
             }
+            Op::TouchUp(arm) => match self.corrected[arm as usize].clone() {
+                Some(from) => {
+                    out.push(Action::TouchUp {
+                        arm,
+                        plan: Box::new(self.plan.clone()),
+                        from: Box::new(from),
+                        standing: self.standing(),
+                    });
+                    self.state = State::TouchingUp {
+                        arm,
+                        answer_by: now.offset_secs(CORRECTION_ANSWER_S),
+                    };
+                }
+                // Never corrected: nothing to touch up.
+                None => self.state = State::Next,
+            },
         }
     }
 

@@ -123,6 +123,10 @@ pub struct Attempt {
     pub home_s: f64,
     /// The sequence's outcome, in words.
     pub sequence: String,
+    /// Where the fruit's centre was believed to be when it was chosen (local NED, m).
+    pub fruit_ned_m: [f64; 3],
+    /// The fixer's grasp point aimed at (local NED, m): on the seen stem, else from the shape.
+    pub grasp_ned_m: [f64; 3],
 }
 
 /// One fruit as the companion saw and handled it.
@@ -978,6 +982,8 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             chosen_s,
             home_s,
             sequence: words.clone(),
+            fruit_ned_m: tracks[k].ned.coords.into(),
+            grasp_ned_m: tracks[k].peduncle_ned.coords.into(),
         });
         self.say(format!(
             "fruit {id}: {words}, {:.1} s target to home",

@@ -748,6 +748,13 @@ impl HarvestPhysics {
             .collect()
     }
 
+    /// Distance (m) from `p` (NED) to the peduncle at rest of the fruit with scene id `id`,
+    /// `None` for an id the scene does not have: how far off the stem a grasp point is.
+    pub fn peduncle_distance_m(&self, id: usize, p: &Point3<f64>) -> Option<f64> {
+        let b = self.fruits.iter().find(|b| b.fruit.id == id)?;
+        Some(b.fruit.peduncle_nearest(p).0)
+    }
+
     /// Marks every fruit that left the tree (harvested or dropped) in `scene`, so the renderer
     /// stops drawing it.
     pub fn update_scene(&self, scene: &mut Scene) {

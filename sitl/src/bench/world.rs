@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result};
 use avoharvest::estimate::state::VehiclePose;
-use avoharvest::harvest::aloft::Target;
+use avoharvest::harvest::aloft::{pose_and_velocity, Target};
 use avoharvest::harvest::guard::HoverGuard;
 use avoharvest::harvest::runner::Surroundings;
 use avoharvest::link::driver::LinkHandle;
@@ -88,17 +88,13 @@ impl Vehicle {
         }
     }
 
-    /// What the companion believes the pose is now: at the present time, or, when the
-    /// telemetry lags by more than the link lets it extrapolate, at its newest sample.
-    pub fn latest_estimate(&self) -> Result<VehiclePose> {
+    /// What the companion believes the pose is now, and the velocity its corrections lead by
+    /// ([`pose_and_velocity`]); standing still, the pose itself and no velocity.
+    pub fn latest_estimate(&self) -> Result<(VehiclePose, Vector3<f64>)> {
         match self {
-            Vehicle::Still { pose, .. } => Ok(*pose),
-            Vehicle::Hovering { link, .. } => link
-                .pose_at(link.now())
-                .or_else(|e| match link.latest_position() {
-                    Some(p) => link.pose_at(p.t),
-                    None => Err(e),
-                })
+            Vehicle::Still { pose, .. } => Ok((*pose, Vector3::zeros())),
+            Vehicle::Hovering { link, .. } => pose_and_velocity(link)
+                .map_err(anyhow::Error::msg)
                 .context("the latest vehicle pose"),
         }
     }
@@ -275,6 +271,11 @@ pub struct Around<'a> {
 }
 
 impl Around<'_> {
+    /// The vehicle's pose and velocity for a correction, in the runner's error type.
+    fn motion(&self) -> Result<(VehiclePose, Vector3<f64>), String> {
+        self.vehicle.latest_estimate().map_err(|e| format!("{e:#}"))
+    }
+
     fn why_stop(&mut self) -> Option<String> {
         if let Some(e) = &self.error {
             return Some(format!("bench: {e}"));
@@ -312,12 +313,23 @@ impl Surroundings for Around<'_> {
         plan: &BimanualPlan,
         standing: [Joints; 2],
     ) -> Result<Correction, String> {
-        let pose = self
-            .vehicle
-            .latest_estimate()
-            .map_err(|e| format!("{e:#}"))?;
+        let (pose, vel) = self.motion()?;
+        let (planner, mounting) = (self.planner, self.mounting);
         self.target
-            .correct(self.planner, self.mounting, &pose, arm, plan, standing)
+            .correct_moving(planner, mounting, &pose, &vel, arm, plan, standing)
+    }
+
+    fn touch_up(
+        &mut self,
+        arm: ArmId,
+        plan: &BimanualPlan,
+        from: &Correction,
+        standing: [Joints; 2],
+    ) -> Result<Correction, String> {
+        let (pose, vel) = self.motion()?;
+        let (planner, mounting) = (self.planner, self.mounting);
+        let t = &self.target;
+        t.touch_up_moving(planner, mounting, &pose, &vel, arm, plan, from, standing)
     }
 
     fn pace(&mut self) {

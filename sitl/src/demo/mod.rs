@@ -294,6 +294,18 @@ pub struct DemoFruit {
     pub seen_s: f64,
     /// The true fruit `truth` describes ([`WorldFruit::id`]), if the world has any.
     pub truth_id: Option<usize>,
+    /// Per attempt, how far the companion's aim was from that true fruit at rest.
+    pub aims: Vec<AimError>,
+}
+
+/// How far off the truth one attempt's aim was: what perception (and the track's merging of
+/// looks) left for the arms to make up, before any arm moved.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct AimError {
+    /// The believed fruit centre from the true centre (mm).
+    pub centre_mm: f64,
+    /// The fixer's grasp point from the true peduncle's axis (mm): the jaw holds within 16.
+    pub grasp_to_stem_mm: f64,
 }
 
 /// The demo's result.
@@ -840,6 +852,15 @@ async fn waiting_texts(gcs: &UdpSocket, texts: &mut Reassembler) -> Vec<String> 
     said
 }
 
+/// The scene id of the true fruit whose rest centre is nearest `ned_m`.
+fn nearest_id(centres: &[(usize, Point3<f64>)], ned_m: &[f64; 3]) -> Option<usize> {
+    let at = Point3::from(nalgebra::Vector3::from(*ned_m));
+    centres
+        .iter()
+        .min_by(|a, b| (a.1 - at).norm().total_cmp(&(b.1 - at).norm()))
+        .map(|c| c.0)
+}
+
 /// Which harvest attempt (or phase) was under way `t_s` after the start, in words.
 fn during(report: &MissionReport, t_s: f64) -> String {
     for f in &report.fruits {
@@ -892,12 +913,35 @@ fn summarise(
         track,
         sent_at,
     } = ground;
-    let (outcomes, closings, violations, centres) = world.physics(|p| {
+    let (outcomes, closings, violations, centres, aims) = world.physics(|p| {
+        let rest = p.rest_centers_ned();
+        let aims: Vec<Vec<AimError>> = report
+            .fruits
+            .iter()
+            .map(|f| {
+                let Some(id) = nearest_id(&rest, &f.ned_m) else {
+                    return Vec::new();
+                };
+                let centre = rest.iter().find(|c| c.0 == id);
+                f.attempts
+                    .iter()
+                    .filter_map(|a| {
+                        let at = Point3::from(nalgebra::Vector3::from(a.fruit_ned_m));
+                        let grasp = Point3::from(nalgebra::Vector3::from(a.grasp_ned_m));
+                        Some(AimError {
+                            centre_mm: (centre?.1 - at).norm() * 1000.0,
+                            grasp_to_stem_mm: p.peduncle_distance_m(id, &grasp)? * 1000.0,
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
         (
             p.outcomes(),
             p.hand_closings().to_vec(),
             p.violations().to_vec(),
-            p.rest_centers_ned(),
+            rest,
+            aims,
         )
     });
     let harvested = outcomes
@@ -920,11 +964,11 @@ fn summarise(
     let fruits = report
         .fruits
         .iter()
-        .map(|f| {
+        .zip(aims)
+        .map(|(f, aims)| {
             let at = Point3::from(nalgebra::Vector3::from(f.ned_m));
-            let nearest = centres
-                .iter()
-                .min_by(|a, b| (a.1 - at).norm().total_cmp(&(b.1 - at).norm()));
+            let nearest =
+                nearest_id(&centres, &f.ned_m).and_then(|id| centres.iter().find(|c| c.0 == id));
             let truth = nearest
                 .and_then(|(id, c)| {
                     let o = outcomes.iter().find(|(i, _)| i == id)?.1;
@@ -950,6 +994,7 @@ fn summarise(
                 stem_look: f.stem_look,
                 seen_s: f.seen_s,
                 truth_id: nearest.map(|(id, _)| *id),
+                aims,
             }
         })
         .collect();

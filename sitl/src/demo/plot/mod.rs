@@ -184,6 +184,7 @@ mod tests {
             stem_look: false,
             seen_s: 10.0 + f64::from(id),
             truth_id: Some(truth_id),
+            aims: Vec::new(),
         }
     }
 
