@@ -56,7 +56,15 @@ fn a_short_mission_harvests_reports_and_lands() {
         .iter()
         .flat_map(|f| {
             assert_eq!(f.aims.len(), f.attempts.len(), "fruit {}", f.id);
-            f.aims.iter().map(|a| [a.centre_mm, a.grasp_to_stem_mm])
+            f.aims.iter().map(|a| {
+                // The error along the view is a part of the whole.
+                assert!(a.centre_along_view_mm.abs() <= a.centre_mm + 1e-9, "{a:?}");
+                assert!(
+                    a.grasp_along_view_mm.abs() <= a.grasp_to_stem_mm + 1e-9,
+                    "{a:?}"
+                );
+                [a.centre_mm, a.grasp_to_stem_mm]
+            })
         })
         .collect();
     assert!(

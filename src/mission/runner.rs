@@ -127,6 +127,8 @@ pub struct Attempt {
     pub fruit_ned_m: [f64; 3],
     /// The fixer's grasp point aimed at (local NED, m): on the seen stem, else from the shape.
     pub grasp_ned_m: [f64; 3],
+    /// Where the vehicle held when it was chosen (local NED, m): where the last look was from.
+    pub vehicle_ned_m: [f64; 3],
 }
 
 /// One fruit as the companion saw and handled it.
@@ -984,6 +986,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             sequence: words.clone(),
             fruit_ned_m: tracks[k].ned.coords.into(),
             grasp_ned_m: tracks[k].peduncle_ned.coords.into(),
+            vehicle_ned_m: self.hold_ned.into(),
         });
         self.say(format!(
             "fruit {id}: {words}, {:.1} s target to home",

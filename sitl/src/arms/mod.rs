@@ -749,10 +749,12 @@ impl HarvestPhysics {
     }
 
     /// Distance (m) from `p` (NED) to the peduncle at rest of the fruit with scene id `id`,
-    /// `None` for an id the scene does not have: how far off the stem a grasp point is.
-    pub fn peduncle_distance_m(&self, id: usize, p: &Point3<f64>) -> Option<f64> {
+    /// and the peduncle's point nearest `p`; `None` for an id the scene does not have: how far
+    /// off the stem a grasp point is, and which way.
+    pub fn peduncle_nearest(&self, id: usize, p: &Point3<f64>) -> Option<(f64, Point3<f64>)> {
         let b = self.fruits.iter().find(|b| b.fruit.id == id)?;
-        Some(b.fruit.peduncle_nearest(p).0)
+        let (d, along) = b.fruit.peduncle_nearest(p);
+        Some((d, b.fruit.peduncle_point(along)))
     }
 
     /// Marks every fruit that left the tree (harvested or dropped) in `scene`, so the renderer

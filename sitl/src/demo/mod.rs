@@ -306,6 +306,11 @@ pub struct AimError {
     pub centre_mm: f64,
     /// The fixer's grasp point from the true peduncle's axis (mm): the jaw holds within 16.
     pub grasp_to_stem_mm: f64,
+    /// The believed centre's error along the line from the vehicle to the fruit (mm; positive
+    /// beyond the true centre): depth's share of `centre_mm`, the rest is across the view.
+    pub centre_along_view_mm: f64,
+    /// The grasp point's error along that line (mm; positive beyond the stem's nearest point).
+    pub grasp_along_view_mm: f64,
 }
 
 /// The demo's result.
@@ -928,9 +933,15 @@ fn summarise(
                     .filter_map(|a| {
                         let at = Point3::from(nalgebra::Vector3::from(a.fruit_ned_m));
                         let grasp = Point3::from(nalgebra::Vector3::from(a.grasp_ned_m));
+                        let view = (at - Point3::from(nalgebra::Vector3::from(a.vehicle_ned_m)))
+                            .try_normalize(1e-9)?;
+                        let (stem_m, stem_at) = p.peduncle_nearest(id, &grasp)?;
+                        let centre = centre?.1;
                         Some(AimError {
-                            centre_mm: (centre?.1 - at).norm() * 1000.0,
-                            grasp_to_stem_mm: p.peduncle_distance_m(id, &grasp)? * 1000.0,
+                            centre_mm: (centre - at).norm() * 1000.0,
+                            grasp_to_stem_mm: stem_m * 1000.0,
+                            centre_along_view_mm: (at - centre).dot(&view) * 1000.0,
+                            grasp_along_view_mm: (grasp - stem_at).dot(&view) * 1000.0,
                         })
                     })
                     .collect()
