@@ -737,6 +737,7 @@ fn corrections_re_stage_both_arms_on_a_fruit_that_moved_and_come_back_out() {
     // Each arm staged where its correction put it: on the moved fruit, not the planned one
     // (the fixer's touch-up, the fruit still there, keeps it where it stands).
     let fixer = last_command_before(&r, ArmId::Fixer, "Jaw to 50 deg");
+    assert_eq!(fixer, m.touched_near.staging);
     assert!(max_delta(&fixer, &m.near[1].staging) < 1e-6, "{fixer:?}");
     let gripper = last_command_before(&r, ArmId::Gripper, "Fingers to 80 deg");
     assert_eq!(gripper, m.near[0].staging);
@@ -772,15 +773,15 @@ fn the_staged_fixer_is_touched_up_on_a_fruit_that_moved_meanwhile() {
     // closes there.
     let t = &m.touched_to_near;
     assert_eq!(t.stage.points.len(), 2, "{:?}", t.stage);
-    assert!(max_delta(&t.stage.points[0].1, &m.same[1].staging) < 1e-9);
+    assert_eq!(t.stage.points[0].1, m.same[1].staging);
     let moved = t.staging_mm - m.same[1].staging_mm;
     assert!((moved - m.near_mm).norm() < 1.0, "{moved:?}");
     let fixer = last_command_before(&r, ArmId::Fixer, "Jaw to 50 deg");
     assert_eq!(fixer, t.staging);
     // Its way out ends where the fixer waited before moving in, so the plan's later phases
     // start where they were planned to: both arms end home.
-    assert!(max_delta(&t.retreat.last(), &m.same[1].retreat.last()) < 1e-9);
-    assert!(max_delta(&t.retreat.points[0].1, &t.staging) < 1e-9);
+    assert_eq!(t.retreat.last(), m.same[1].retreat.last());
+    assert_eq!(t.retreat.points[0].1, t.staging);
     assert_home(&r);
 }
 
@@ -792,7 +793,7 @@ fn a_refused_touch_up_closes_the_jaw_where_the_fixer_stands() {
     let r = run(SequenceConfig::default(), arms, None);
     assert_eq!(r.outcome, Outcome::Completed, "{:?}", r.steps);
     let fixer = last_command_before(&r, ArmId::Fixer, "Jaw to 50 deg");
-    assert!(max_delta(&fixer, &m.same[1].staging) < 1e-9, "{fixer:?}");
+    assert_eq!(fixer, m.same[1].staging);
     assert_home(&r);
 }
 

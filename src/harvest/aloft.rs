@@ -82,13 +82,12 @@ impl Target {
         plan: &BimanualPlan,
         standing: [Joints; 2],
     ) -> Result<Correction, String> {
-        let robot = planner.robot();
-        let moved = |arm: ArmId, standing: [Joints; 2]| {
-            let fixer = &standing[ArmId::Fixer as usize];
-            let (fruit_mm, peduncle_mm) = self.in_arm_frame(robot, mounting, pose, arm, fixer);
-            planner.correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
-        };
-        let c = moved(arm, standing).map_err(|e| e.to_string())?;
+        let fixer = &standing[ArmId::Fixer as usize];
+        let (fruit_mm, peduncle_mm) =
+            self.in_arm_frame(planner.robot(), mounting, pose, arm, fixer);
+        let c = planner
+            .correct(arm, plan, &fruit_mm, &peduncle_mm, &pose.attitude, standing)
+            .map_err(|e| e.to_string())?;
         if arm == ArmId::Fixer {
             self.gripper_follows(planner, mounting, pose, plan, standing, &c)?;
         }
@@ -108,11 +107,7 @@ impl Target {
     ) -> Result<(), String> {
         let mut held = standing;
         held[ArmId::Fixer as usize] = c.staging;
-        let gripper = ArmId::Gripper;
-        let (fruit_mm, peduncle_mm) =
-            self.in_arm_frame(planner.robot(), mounting, pose, gripper, &c.staging);
-        planner
-            .correct(gripper, plan, &fruit_mm, &peduncle_mm, &pose.attitude, held)
+        self.correct(planner, mounting, pose, ArmId::Gripper, plan, held)
             .map(|_| ())
             .map_err(|e| {
                 format!("the gripper could not then reach the fruit hanging from the jaw: {e}")
@@ -122,9 +117,9 @@ impl Target {
     /// As [`Target::correct`] on a vehicle moving at `vel_mps` (local NED) from `pose`: the
     /// fixer's move in aims where the grasp point will be in the arm frame when the jaw has
     /// closed, the move's time and the jaw's closing time (the planner's `fixer_close_s`)
-    /// after `pose`. The
-    /// peduncle hangs still in the world while the vehicle drifts on. The gripper needs no
-    /// lead: the fruit it aims at hangs from the jaw, which moves with the vehicle.
+    /// after `pose`. The peduncle hangs still in the world while the vehicle drifts on. The
+    /// gripper needs no lead: the fruit it aims at hangs from the jaw, which moves with the
+    /// vehicle.
     #[allow(clippy::too_many_arguments)]
     pub fn correct_moving(
         &self,
@@ -142,9 +137,9 @@ impl Target {
 
     /// `arm`, standing at the staging pose of its correction `from`, re-staged
     /// ([`Planner::touch_up`]) on this fruit as it is at `pose` on a vehicle moving at
-    /// `vel_mps`, led as [`Target::correct_moving`] leads (the touch-up's own time and
-    /// the jaw's closing ahead). Made at the staging pose, it sees the drift and tilt of the move in
-    /// itself, which a lead from before the move could only extrapolate. Refused, as the
+    /// `vel_mps`, led as [`Target::correct_moving`] leads (the touch-up's own time and the
+    /// jaw's closing ahead). Made at the staging pose, it sees the drift and tilt of the move
+    /// in itself, which a lead from before the move could only extrapolate. Refused, as the
     /// fixer's correction is, where the gripper could not then reach the fruit of `plan`
     /// hanging from the jaw.
     #[allow(clippy::too_many_arguments)]

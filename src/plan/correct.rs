@@ -72,11 +72,11 @@ impl Planner<'_> {
     /// Re-stages arm `id`, standing at the staging pose of its correction `prev`, on the
     /// target as it is now (arguments as for [`Planner::correct`]): a short direct move from
     /// where it stands to the new staging pose (at least [`TOUCH_UP_MIN_S`], not the phases'
-    /// `min_move_s`), and a way back that rejoins `prev`'s retreat
-    /// after its first point, so the arm still ends where it waited before it moved in. Made
-    /// just before a tool closes, it takes out what the vehicle drifted and tilted during the
-    /// move in (a second or so) without backing out for a new approach. Both moves are
-    /// collision-checked with the other arm standing where it is.
+    /// `min_move_s`), and a way back that rejoins `prev`'s retreat after its first point, so
+    /// the arm still ends where it waited before it moved in. Made just before a tool closes,
+    /// it takes out what the vehicle drifted and tilted during the move in (a second or so)
+    /// without backing out for a new approach. Both moves are collision-checked with the other
+    /// arm standing where it is.
     pub fn touch_up(
         &self,
         id: ArmId,

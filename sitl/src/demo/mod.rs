@@ -857,13 +857,13 @@ async fn waiting_texts(gcs: &UdpSocket, texts: &mut Reassembler) -> Vec<String> 
     said
 }
 
-/// The scene id of the true fruit whose rest centre is nearest `ned_m`.
-fn nearest_id(centres: &[(usize, Point3<f64>)], ned_m: &[f64; 3]) -> Option<usize> {
+/// The true fruit (scene id, rest centre) nearest `ned_m`.
+fn nearest(centres: &[(usize, Point3<f64>)], ned_m: &[f64; 3]) -> Option<(usize, Point3<f64>)> {
     let at = Point3::from(nalgebra::Vector3::from(*ned_m));
     centres
         .iter()
         .min_by(|a, b| (a.1 - at).norm().total_cmp(&(b.1 - at).norm()))
-        .map(|c| c.0)
+        .copied()
 }
 
 /// Which harvest attempt (or phase) was under way `t_s` after the start, in words.
@@ -924,10 +924,9 @@ fn summarise(
             .fruits
             .iter()
             .map(|f| {
-                let Some(id) = nearest_id(&rest, &f.ned_m) else {
+                let Some((id, centre)) = nearest(&rest, &f.ned_m) else {
                     return Vec::new();
                 };
-                let centre = rest.iter().find(|c| c.0 == id);
                 f.attempts
                     .iter()
                     .filter_map(|a| {
@@ -936,7 +935,6 @@ fn summarise(
                         let view = (at - Point3::from(nalgebra::Vector3::from(a.vehicle_ned_m)))
                             .try_normalize(1e-9)?;
                         let (stem_m, stem_at) = p.peduncle_nearest(id, &grasp)?;
-                        let centre = centre?.1;
                         Some(AimError {
                             centre_mm: (centre - at).norm() * 1000.0,
                             grasp_to_stem_mm: stem_m * 1000.0,
@@ -978,11 +976,10 @@ fn summarise(
         .zip(aims)
         .map(|(f, aims)| {
             let at = Point3::from(nalgebra::Vector3::from(f.ned_m));
-            let nearest =
-                nearest_id(&centres, &f.ned_m).and_then(|id| centres.iter().find(|c| c.0 == id));
+            let nearest = nearest(&centres, &f.ned_m);
             let truth = nearest
                 .and_then(|(id, c)| {
-                    let o = outcomes.iter().find(|(i, _)| i == id)?.1;
+                    let o = outcomes.iter().find(|(i, _)| *i == id)?.1;
                     Some(format!(
                         "{o:?} ({:.0} mm from the companion's estimate)",
                         (c - at).norm() * 1000.0
@@ -1004,7 +1001,7 @@ fn summarise(
                 stem_seen: f.stem_seen,
                 stem_look: f.stem_look,
                 seen_s: f.seen_s,
-                truth_id: nearest.map(|(id, _)| *id),
+                truth_id: nearest.map(|(id, _)| id),
                 aims,
             }
         })
