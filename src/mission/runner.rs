@@ -46,6 +46,11 @@ use crate::time::Timestamp;
 
 /// Two sightings closer than this are the same fruit (m): under half a fruit's length.
 pub const SAME_FRUIT_M: f64 = 0.05;
+/// A sighting cut by the picture's border ([`crate::perception::fruits::Fruit::at_frame_edge`])
+/// is the same fruit as one seen whole closer than this (m): its centre is pulled up to
+/// 45 mm towards the part in view (demo seeds 104, 108, 110, 114). Matched to a neighbour
+/// by mistake, it changes nothing: a cut sighting never moves a fruit seen whole.
+pub const SAME_FRUIT_CUT_M: f64 = 0.08;
 /// Looks per station before the runner moves on (a detector that keeps finding new fruit
 /// must not hold the vehicle at one tree for ever).
 pub const MAX_LOOKS: u32 = 40;
@@ -239,12 +244,85 @@ struct Track {
     stem_looked: bool,
     /// Seen in the latest look.
     in_view: bool,
+    /// Seen whole once (not cut by the picture's border): its estimate is from such a look.
+    whole_seen: bool,
     /// Its largest size as the latest look measured it (mm): the fruit's length, when it is
     /// seen whole.
     size_mm: f64,
     /// The sequence completed; the next look tells whether it is gone.
     believed_harvested: bool,
     done: bool,
+}
+
+/// One fruit as a look saw it (local NED, m).
+struct Sighting {
+    ned: Point3<f64>,
+    /// The fixer's grasp point: on the stem when `stem_seen`, else from the fruit's shape.
+    peduncle_ned: Point3<f64>,
+    stem_seen: bool,
+    /// Cut by the picture's border ([`crate::perception::fruits::Fruit::at_frame_edge`]).
+    cut: bool,
+    size_mm: f64,
+}
+
+impl Track {
+    /// A fruit first seen as `s`, its record at `rec`.
+    fn new(rec: usize, s: &Sighting) -> Self {
+        Self {
+            rec,
+            ned: s.ned,
+            peduncle_ned: s.peduncle_ned,
+            stem_seen: s.stem_seen,
+            stem_looked: false,
+            in_view: true,
+            whole_seen: !s.cut,
+            size_mm: s.size_mm,
+            believed_harvested: false,
+            done: false,
+        }
+    }
+
+    /// Seen again as `s`: in view, and its estimate `s`'s unless `s` is cut by the picture's
+    /// border and the fruit was seen whole before (its centre is then pulled towards the part
+    /// in view, 17 mm median; the whole view's estimate stands). Whether the estimate changed.
+    fn sighted(&mut self, s: &Sighting) -> bool {
+        self.in_view = true;
+        if s.cut && self.whole_seen {
+            return false;
+        }
+        // A stem seen once is kept: from close in, where the arms reach the fruit, the
+        // camera's field often ends below the stem, and the rule's point is worse than the
+        // stem seen from farther away (README, Peduncle). It moves with the fruit's own
+        // estimate.
+        if s.stem_seen || !self.stem_seen {
+            self.peduncle_ned = s.peduncle_ned;
+        } else {
+            self.peduncle_ned += s.ned - self.ned;
+        }
+        self.stem_seen |= s.stem_seen;
+        self.ned = s.ned;
+        self.whole_seen |= !s.cut;
+        self.size_mm = s.size_mm;
+        true
+    }
+}
+
+/// The track `s` belongs to: the nearest within [`SAME_FRUIT_M`], or, for a sighting cut by
+/// the picture's border, within [`SAME_FRUIT_CUT_M`] of one seen whole. Not of one just
+/// harvested: a fruit seen there would count as still on the tree, and a neighbour's cut
+/// sighting must not.
+fn track_of(tracks: &[Track], s: &Sighting) -> Option<usize> {
+    let reach = |t: &Track| {
+        if s.cut && t.whole_seen && !t.believed_harvested {
+            SAME_FRUIT_CUT_M
+        } else {
+            SAME_FRUIT_M
+        }
+    };
+    let dist = |t: &Track| (t.ned - s.ned).norm();
+    (0..tracks.len())
+        .filter(|&k| dist(&tracks[k]) < reach(&tracks[k]))
+        .min_by(|&a, &b| dist(&tracks[a]).total_cmp(&dist(&tracks[b])))
 }
 
 /// Runs `mission` with `crew`; `max_fruits` is the operator's limit (0 = none). `note` gets
@@ -689,27 +767,21 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             let ned = mount.to_ned(&pose, &f.position_arm_m);
             let ped = mount.to_ned(&pose, &f.grasp_arm_m());
             let seen_s = self.elapsed();
-            match tracks
-                .iter_mut()
-                .find(|t| (t.ned - ned).norm() < SAME_FRUIT_M)
-            {
-                Some(t) => {
-                    // A stem seen once is kept: from close in, where the arms reach the fruit,
-                    // the camera's field often ends below the stem, and the rule's point is
-                    // worse than the stem seen from farther away (README, Peduncle). It moves
-                    // with the fruit's own estimate.
-                    if f.peduncle_arm_m.is_some() || !t.stem_seen {
-                        t.peduncle_ned = ped;
-                    } else {
-                        t.peduncle_ned += ned - t.ned;
+            let seen = Sighting {
+                ned,
+                peduncle_ned: ped,
+                stem_seen: f.peduncle_arm_m.is_some(),
+                cut: f.at_frame_edge,
+                size_mm: f.longest_mm(),
+            };
+            match track_of(tracks, &seen) {
+                Some(k) => {
+                    let t = &mut tracks[k];
+                    if t.sighted(&seen) {
+                        let rec = &mut self.report.fruits[t.rec];
+                        rec.ned_m = t.ned.coords.into();
+                        rec.stem_seen = t.stem_seen;
                     }
-                    t.stem_seen |= f.peduncle_arm_m.is_some();
-                    t.ned = ned;
-                    t.in_view = true;
-                    t.size_mm = f.longest_mm();
-                    let rec = &mut self.report.fruits[t.rec];
-                    rec.ned_m = ned.coords.into();
-                    rec.stem_seen = t.stem_seen;
                 }
                 None => {
                     new += 1;
@@ -719,23 +791,13 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                         station,
                         ned_m: ned.coords.into(),
                         seen_s,
-                        stem_seen: f.peduncle_arm_m.is_some(),
+                        stem_seen: seen.stem_seen,
                         stem_look: false,
                         repositions: 0,
                         attempts: Vec::new(),
                         outcome: FruitOutcome::Left(String::new()),
                     });
-                    tracks.push(Track {
-                        rec: self.report.fruits.len() - 1,
-                        ned,
-                        peduncle_ned: ped,
-                        stem_seen: f.peduncle_arm_m.is_some(),
-                        stem_looked: false,
-                        in_view: true,
-                        size_mm: f.longest_mm(),
-                        believed_harvested: false,
-                        done: false,
-                    });
+                    tracks.push(Track::new(self.report.fruits.len() - 1, &seen));
                 }
             }
         }
@@ -1087,4 +1149,84 @@ enum StepChoice {
     SeeStem(usize, Vector3<f64>),
     /// Back to the station's look point, where every fruit there was first seen.
     Return,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sighting(x_mm: f64, cut: bool, stem_seen: bool) -> Sighting {
+        let ned = Point3::new(x_mm / 1000.0, 0.0, -2.0);
+        Sighting {
+            ned,
+            peduncle_ned: ned - Vector3::new(0.0, 0.0, 0.1),
+            stem_seen,
+            cut,
+            size_mm: if cut { 60.0 } else { 90.0 },
+        }
+    }
+
+    #[test]
+    fn a_sighting_belongs_to_the_nearest_track_in_reach() {
+        let tracks = [
+            Track::new(0, &sighting(0.0, false, false)),
+            Track::new(1, &sighting(70.0, false, false)),
+        ];
+        // 40 mm from the first, 30 from the second: the nearer, not the first in the list.
+        assert_eq!(track_of(&tracks, &sighting(40.0, false, false)), Some(1));
+        assert_eq!(track_of(&tracks, &sighting(-45.0, false, false)), Some(0));
+        assert_eq!(track_of(&tracks, &sighting(-55.0, false, false)), None);
+    }
+
+    #[test]
+    fn a_cut_sighting_reaches_farther_to_a_fruit_seen_whole_and_not_just_harvested() {
+        let whole = [Track::new(0, &sighting(0.0, false, false))];
+        let cut_only = [Track::new(0, &sighting(0.0, true, false))];
+        assert_eq!(track_of(&whole, &sighting(70.0, true, false)), Some(0));
+        assert_eq!(track_of(&whole, &sighting(70.0, false, false)), None);
+        assert_eq!(track_of(&whole, &sighting(85.0, true, false)), None);
+        assert_eq!(track_of(&cut_only, &sighting(70.0, true, false)), None);
+        let mut harvested = whole;
+        harvested[0].believed_harvested = true;
+        assert_eq!(track_of(&harvested, &sighting(70.0, true, false)), None);
+        assert_eq!(track_of(&harvested, &sighting(45.0, true, false)), Some(0));
+    }
+
+    #[test]
+    fn a_cut_sighting_never_moves_a_fruit_seen_whole() {
+        let mut t = Track::new(0, &sighting(0.0, false, false));
+        t.in_view = false;
+        assert!(!t.sighted(&sighting(30.0, true, true)));
+        assert!(t.in_view);
+        assert_eq!(t.ned, sighting(0.0, false, false).ned);
+        assert!(!t.stem_seen, "nothing of the cut sighting is taken");
+        assert_eq!(t.size_mm, 90.0);
+        // Seen whole again, it moves there.
+        assert!(t.sighted(&sighting(10.0, false, true)));
+        assert_eq!(t.ned, sighting(10.0, false, false).ned);
+        assert!(t.stem_seen);
+    }
+
+    #[test]
+    fn a_fruit_only_ever_cut_follows_its_latest_sighting_until_seen_whole() {
+        let mut t = Track::new(0, &sighting(0.0, true, false));
+        assert!(t.sighted(&sighting(20.0, true, false)));
+        assert_eq!(t.ned.x, 0.02);
+        assert!(!t.whole_seen);
+        assert!(t.sighted(&sighting(30.0, false, false)));
+        assert!(t.whole_seen);
+        assert!(!t.sighted(&sighting(40.0, true, false)));
+        assert_eq!(t.ned.x, 0.03);
+    }
+
+    #[test]
+    fn a_stem_seen_once_is_kept_and_moves_with_the_fruit() {
+        let mut t = Track::new(0, &sighting(0.0, false, true));
+        let mut later = sighting(10.0, false, false);
+        later.peduncle_ned.z += 0.05; // the shape rule's point, elsewhere
+        assert!(t.sighted(&later));
+        let moved = sighting(0.0, false, true).peduncle_ned + Vector3::new(0.01, 0.0, 0.0);
+        assert!((t.peduncle_ned - moved).norm() < 1e-12);
+        assert!(t.stem_seen);
+    }
 }

@@ -24,6 +24,9 @@ pub struct Fruit {
     pub bbox_px: [f32; 4],
     /// Mask pixels.
     pub mask_area_px: usize,
+    /// Its box reaches the image's border (within [`FRAME_EDGE_PX`]): part of the fruit may
+    /// lie outside the picture, and its centre is then pulled towards the part in view.
+    pub at_frame_edge: bool,
     /// Pose in the camera optical frame.
     pub pose: FruitPose,
     /// Centre in the arm base frame (m).
@@ -63,6 +66,21 @@ pub struct Located {
     pub fruits: Vec<Fruit>,
     /// Detections without a pose (too few valid depth points), with the reason.
     pub rejected: Vec<([f32; 4], String)>,
+}
+
+/// A box this close to the image's border (px) may be cut by it. On the demo's frames
+/// (seeds 104, 108, 110, 114) fruit with a box within 4 px of the border had their centre
+/// 17 mm from the truth (median of 167 sightings; p90 34 mm), those farther in 3.4 mm (312;
+/// none within 4-16 px over 20 mm).
+pub const FRAME_EDGE_PX: f32 = 4.0;
+
+/// Whether box `b` reaches within [`FRAME_EDGE_PX`] of the border of a `width` x `height`
+/// image.
+pub fn at_frame_edge(b: &[f32; 4], width: u32, height: u32) -> bool {
+    b[0] < FRAME_EDGE_PX
+        || b[1] < FRAME_EDGE_PX
+        || b[2] > width as f32 - FRAME_EDGE_PX
+        || b[3] > height as f32 - FRAME_EDGE_PX
 }
 
 /// Integer pixel box `[x1, y1, x2, y2)` covering a float box.
@@ -113,6 +131,11 @@ pub fn locate(
                     class: d.class,
                     bbox_px: d.bbox,
                     mask_area_px: inst.mask_area(),
+                    at_frame_edge: at_frame_edge(
+                        &d.bbox,
+                        camera.intrinsics.width,
+                        camera.intrinsics.height,
+                    ),
                     pose,
                     position_arm_m: arm,
                     feasible,
@@ -183,6 +206,17 @@ mod tests {
     }
 
     #[test]
+    fn a_box_within_four_pixels_of_the_border_is_at_the_frame_edge() {
+        let inside = [4.0, 4.0, 636.0, 476.0];
+        assert!(!at_frame_edge(&inside, 640, 480));
+        for (i, v) in [3.9, 3.9, 636.1, 476.1].into_iter().enumerate() {
+            let mut b = inside;
+            b[i] = v;
+            assert!(at_frame_edge(&b, 640, 480), "side {i} at {v}");
+        }
+    }
+
+    #[test]
     fn fruits_come_closest_first_in_the_arm_frame_with_feasibility() {
         let cfg = Config::builtin().unwrap();
         let robot = Robot::from_config(&cfg, "built-in").unwrap();
@@ -229,6 +263,10 @@ mod tests {
         );
         assert!(!b.feasible, "1.5 m ahead is out of reach");
         assert!(a.mask_area_px > 1000);
+        assert!(
+            !a.at_frame_edge && !b.at_frame_edge,
+            "both inside the picture"
+        );
         // Bare spheres: no stem above them.
         assert!(a.peduncle.is_err() && a.peduncle_arm_m.is_none());
     }

@@ -131,6 +131,7 @@ mod tests {
             peduncle: Err(crate::perception::peduncle::PeduncleError::TooFewPoints(0)),
             peduncle_arm_m: None,
             shape_grasp_arm_m: c,
+            at_frame_edge: false,
         };
         let img = draw(&rgb, &cam, &[inst], std::slice::from_ref(&fruit)).unwrap();
         assert_eq!(img.dimensions(), (w as u32, h as u32));
