@@ -125,6 +125,7 @@ mod tests {
                 extents_m: [0.06, 0.06, 0.06],
                 points: 6400,
                 candidates: 6400,
+                hidden_share: 0.0,
             },
             position_arm_m: c,
             feasible: true,

@@ -811,6 +811,7 @@ mod tests {
             extents_m: [0.06, long, 0.06],
             points: 500,
             candidates: 500,
+            hidden_share: 0.0,
         }
     }
 

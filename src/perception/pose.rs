@@ -78,6 +78,9 @@ pub struct FruitPose {
     pub points: usize,
     /// Points under the mask with valid depth.
     pub candidates: usize,
+    /// Share of the mask's outline where something nearer or the picture's border cuts the
+    /// fruit (0 seen whole; see [`HIDDEN_BORDER_SHARE`]).
+    pub hidden_share: f64,
 }
 
 /// The image region a mask lives in (its detection box), `[x1, y1, x2, y2)` in pixels;
@@ -243,11 +246,12 @@ pub fn euler_zyx(r: &Rotation3<f64>) -> [f64; 3] {
     ]
 }
 
-/// Pose of one fruit from its kept points.
+/// Pose of one fruit from its kept points; `hidden_share` of its outline is cut by something
+/// nearer or the picture's border.
 pub fn pose_from_points(
     points: &[Point3<f64>],
     candidates: usize,
-    partly_hidden: bool,
+    hidden_share: f64,
     s: &PoseSettings,
 ) -> Result<FruitPose, PoseError> {
     if points.len() < s.min_points {
@@ -298,7 +302,7 @@ pub fn pose_from_points(
         // the sphere's radius is a compromise between the egg's short and long radii.)
         match sphere_fit(points) {
             Some((c, r))
-                if partly_hidden
+                if hidden_share > HIDDEN_BORDER_SHARE
                     && (0.02..=0.07).contains(&r)
                     && (c - centroid).dot(&ray) > 0.0 =>
             {
@@ -317,6 +321,7 @@ pub fn pose_from_points(
         extents_m,
         points: points.len(),
         candidates,
+        hidden_share,
     })
 }
 
@@ -343,42 +348,55 @@ pub fn sphere_fit(points: &[Point3<f64>]) -> Option<(Point3<f64>, f64)> {
     (r2 > 0.0).then(|| (Point3::from(c + m), r2.sqrt()))
 }
 
-/// Share of a mask's border that must touch something nearer (or the image edge) for the
-/// fruit to count as partly hidden.
-const HIDDEN_BORDER_SHARE: f64 = 0.15;
+/// Share of a mask's border that must be hidden (see [`hidden_border_share`]) for the fruit
+/// to count as partly hidden. On the robustness suite's hidden-fruit and cluster frames (40 of
+/// base seed 777, with [`OCCLUDER_SEARCH_PX`]), 0.15 put the centre of fruit 20-80 % visible
+/// about 1.4 mm nearer the truth (median) than 0.25 does, but that of fruit over 80 % visible
+/// farther (p90 10.7 mm against 9.5; against the search's absence, 29 fruit worse and 11
+/// better, where 0.25 makes 11 worse and 15 better).
+pub const HIDDEN_BORDER_SHARE: f64 = 0.25;
 /// Depth step (raw units, mm for Z16) that makes a neighbour "in front".
 const IN_FRONT_MM: i32 = 20;
+/// How far either side of a border pixel, across the border (px), an occluder is looked for:
+/// a segmentation mask's soft edge spills a few pixels onto what hides the fruit.
+const OCCLUDER_SEARCH_PX: i64 = 4;
 
-/// Share of the mask's border pixels whose outside neighbour is the image edge or valid
-/// depth clearly nearer than the fruit: how much of its outline an occluder (or the frame)
-/// makes.
-fn hidden_border_share(mask: &[bool], depth: &[u16], k: &Intrinsics, roi: Roi) -> f64 {
-    let (w, h) = (k.width as usize, k.height as usize);
+/// Share of the mask's border pixels where the fruit is cut: the outside neighbour is the
+/// image edge or valid depth clearly nearer than the pixel, or, within
+/// [`OCCLUDER_SEARCH_PX`] across the border, depth clearly nearer than the fruit's `front`
+/// (its nearest kept point, raw units), where the mask spilled onto the occluder and the
+/// first test sees the occluder on both sides. How much of its outline an occluder (or the
+/// frame) makes.
+fn hidden_border_share(mask: &[bool], depth: &[u16], k: &Intrinsics, roi: Roi, front: i32) -> f64 {
+    let (w, h) = (k.width as i64, k.height as i64);
+    let at = |x: i64, y: i64| (x >= 0 && y >= 0 && x < w && y < h).then(|| (y * w + x) as usize);
+    let nearer = |j: usize, than: i32| {
+        let d = i32::from(depth[j]);
+        d > 0 && than > 0 && d < than - IN_FRONT_MM
+    };
     let (mut border, mut hidden) = (0usize, 0usize);
     for v in roi.rows(k) {
         for u in roi.cols(k) {
-            let i = v * w + u;
+            let i = v * w as usize + u;
             if !mask[i] {
                 continue;
             }
-            let mut is_border = false;
-            let mut is_hidden = false;
+            let (mut is_border, mut is_hidden) = (false, false);
             for (du, dv) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
                 let (x, y) = (u as i64 + du, v as i64 + dv);
-                if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
+                let Some(j) = at(x, y) else {
                     is_border = true;
                     is_hidden = true;
                     continue;
-                }
-                let j = y as usize * w + x as usize;
+                };
                 if mask[j] {
                     continue;
                 }
                 is_border = true;
-                let (dn, dm) = (i32::from(depth[j]), i32::from(depth[i]));
-                if dn > 0 && dm > 0 && dn < dm - IN_FRONT_MM {
-                    is_hidden = true;
-                }
+                is_hidden |= nearer(j, i32::from(depth[i]))
+                    || (-OCCLUDER_SEARCH_PX..=OCCLUDER_SEARCH_PX).any(|s| {
+                        at(u as i64 + du * s, v as i64 + dv * s).is_some_and(|j| nearer(j, front))
+                    });
             }
             border += usize::from(is_border);
             hidden += usize::from(is_hidden);
@@ -402,7 +420,13 @@ pub fn estimate(
 ) -> Result<FruitPose, PoseError> {
     let pts = masked_points(mask, depth, depth_scale, k, roi, s.depth_range_m)?;
     let kept = histogram_filter(&pts, s);
-    let hidden = hidden_border_share(mask, depth, k, roi) > HIDDEN_BORDER_SHARE;
+    // The fruit's nearest kept point (raw units; 0 without points, which turns the search off).
+    let front = kept
+        .iter()
+        .map(|p| (p.z / depth_scale).round() as i32)
+        .min()
+        .unwrap_or(0);
+    let hidden = hidden_border_share(mask, depth, k, roi, front);
     pose_from_points(&kept, pts.len(), hidden, s)
 }
 
@@ -480,6 +504,7 @@ mod tests {
         let s = PoseSettings::default();
         let p = estimate(&mask, &depth, 0.001, &k(), Roi::default(), &s).unwrap();
         assert!(p.candidates > p.points, "the wall leak should be cut");
+        assert_eq!(p.hidden_share, 0.0, "a wall behind hides nothing");
         let err = (p.center_m.coords - c).norm();
         let raw = (p.centroid_m.coords - c).norm();
         eprintln!(
@@ -498,6 +523,49 @@ mod tests {
             "{:?}",
             p.extents_m
         );
+    }
+
+    #[test]
+    fn a_mask_spilling_onto_the_leaf_that_hides_the_fruit_still_counts_it_hidden() {
+        let c = Vector3::new(-0.02, 0.01, 0.5);
+        let (fruit, mut depth) = scene(c, [0.034, 0.048, 0.034], Rotation3::identity(), 0.9, 0);
+        // A leaf at 0.2 m in front of every pixel from row 265 down (the centre projects to
+        // row 252), and the mask the fruit's visible part grown by 3 px: onto the wall around
+        // it and onto the leaf below.
+        let k = k();
+        let w = k.width as usize;
+        let mut mask = fruit;
+        for i in 265 * w..mask.len() {
+            mask[i] = false;
+            depth[i] = 200;
+        }
+        for _ in 0..3 {
+            let m = mask.clone();
+            for i in w..m.len() - w {
+                mask[i] |= m[i - 1] || m[i + 1] || m[i - w] || m[i + w];
+            }
+        }
+        let front = ((c.z - 0.034) * 1000.0).round() as i32;
+        let share = hidden_border_share(&mask, &depth, &k, Roi::default(), front);
+        assert!(share > HIDDEN_BORDER_SHARE, "{share:.2}");
+        let p = estimate(
+            &mask,
+            &depth,
+            0.001,
+            &k,
+            Roi::default(),
+            &PoseSettings::default(),
+        )
+        .unwrap();
+        assert!(
+            p.hidden_share > HIDDEN_BORDER_SHARE,
+            "{:.2}",
+            p.hidden_share
+        );
+        // Without the search across the border (no front known) the leaf lies on both sides
+        // of the spilled edge and hides nothing.
+        let plain = hidden_border_share(&mask, &depth, &k, Roi::default(), 0);
+        assert!(plain < 0.05, "{plain:.2}");
     }
 
     #[test]
