@@ -478,6 +478,13 @@ mod tests {
                 }
             }
         }
+        (dilate(&hit, leak), depth)
+    }
+
+    /// `hit` grown by `leak` pixels in every direction (a square of side 2 `leak` + 1).
+    fn dilate(hit: &[bool], leak: i64) -> Vec<bool> {
+        let k = k();
+        let (w, h) = (k.width as usize, k.height as usize);
         let mut mask = vec![false; w * h];
         for v in 0..h as i64 {
             for u in 0..w as i64 {
@@ -494,7 +501,7 @@ mod tests {
                 mask[v as usize * w + u as usize] = near;
             }
         }
-        (mask, depth)
+        mask
     }
 
     #[test]
@@ -534,17 +541,12 @@ mod tests {
         // it and onto the leaf below.
         let k = k();
         let w = k.width as usize;
-        let mut mask = fruit;
-        for i in 265 * w..mask.len() {
-            mask[i] = false;
+        let mut visible = fruit;
+        for i in 265 * w..visible.len() {
+            visible[i] = false;
             depth[i] = 200;
         }
-        for _ in 0..3 {
-            let m = mask.clone();
-            for i in w..m.len() - w {
-                mask[i] |= m[i - 1] || m[i + 1] || m[i - w] || m[i + w];
-            }
-        }
+        let mask = dilate(&visible, 3);
         let front = ((c.z - 0.034) * 1000.0).round() as i32;
         let share = hidden_border_share(&mask, &depth, &k, Roi::default(), front);
         assert!(share > HIDDEN_BORDER_SHARE, "{share:.2}");
