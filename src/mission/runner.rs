@@ -46,11 +46,12 @@ use crate::time::Timestamp;
 
 /// Two sightings closer than this are the same fruit (m): under half a fruit's length.
 pub const SAME_FRUIT_M: f64 = 0.05;
-/// A sighting cut by the picture's border ([`crate::perception::fruits::Fruit::at_frame_edge`])
-/// is the same fruit as one seen whole closer than this (m): its centre is pulled up to
-/// 45 mm towards the part in view (demo seeds 104, 108, 110, 114). Matched to a neighbour
-/// by mistake, it changes nothing: a cut sighting never moves a fruit seen whole.
-pub const SAME_FRUIT_CUT_M: f64 = 0.08;
+/// A sighting of a fruit partly out of sight ([`crate::perception::fruits::Fruit::partly_hidden`])
+/// is the same fruit as one seen whole closer than this (m): a fruit cut by the picture's
+/// border had its centre pulled up to 45 mm towards the part in view (demo seeds 104, 108,
+/// 110, 114). Matched to a neighbour by mistake, it changes nothing: such a sighting never
+/// moves a fruit seen whole.
+pub const SAME_FRUIT_PARTIAL_M: f64 = 0.08;
 /// Looks per station before the runner moves on (a detector that keeps finding new fruit
 /// must not hold the vehicle at one tree for ever).
 pub const MAX_LOOKS: u32 = 40;
@@ -244,7 +245,7 @@ struct Track {
     stem_looked: bool,
     /// Seen in the latest look.
     in_view: bool,
-    /// Seen whole once (not cut by the picture's border): its estimate is from such a look.
+    /// Seen whole once (nothing of it out of sight): its estimate is from such a look.
     whole_seen: bool,
     /// Its largest size as the latest look measured it (mm): the fruit's length, when it is
     /// seen whole.
@@ -260,8 +261,8 @@ struct Sighting {
     /// The fixer's grasp point: on the stem when `stem_seen`, else from the fruit's shape.
     peduncle_ned: Point3<f64>,
     stem_seen: bool,
-    /// Cut by the picture's border ([`crate::perception::fruits::Fruit::at_frame_edge`]).
-    cut: bool,
+    /// Partly out of sight ([`crate::perception::fruits::Fruit::partly_hidden`]).
+    partial: bool,
     size_mm: f64,
 }
 
@@ -275,19 +276,21 @@ impl Track {
             stem_seen: s.stem_seen,
             stem_looked: false,
             in_view: true,
-            whole_seen: !s.cut,
+            whole_seen: !s.partial,
             size_mm: s.size_mm,
             believed_harvested: false,
             done: false,
         }
     }
 
-    /// Seen again as `s`: in view, and its estimate `s`'s unless `s` is cut by the picture's
-    /// border and the fruit was seen whole before (its centre is then pulled towards the part
-    /// in view, 17 mm median; the whole view's estimate stands). Whether the estimate changed.
+    /// Seen again as `s`: in view, and its estimate `s`'s unless `s` is partly out of sight
+    /// and the fruit was seen whole before; the whole view's estimate stands. On the demo's
+    /// frames (seeds 101-120, 1216 sightings) a fruit's centre was 15 mm from the truth
+    /// (median) cut by the picture's border, 10 mm partly hidden by something nearer, 3.4 mm
+    /// seen whole. Whether the estimate changed.
     fn sighted(&mut self, s: &Sighting) -> bool {
         self.in_view = true;
-        if s.cut && self.whole_seen {
+        if s.partial && self.whole_seen {
             return false;
         }
         // A stem seen once is kept: from close in, where the arms reach the fruit, the
@@ -301,20 +304,20 @@ impl Track {
         }
         self.stem_seen |= s.stem_seen;
         self.ned = s.ned;
-        self.whole_seen |= !s.cut;
+        self.whole_seen |= !s.partial;
         self.size_mm = s.size_mm;
         true
     }
 }
 
-/// The track `s` belongs to: the nearest within [`SAME_FRUIT_M`], or, for a sighting cut by
-/// the picture's border, within [`SAME_FRUIT_CUT_M`] of one seen whole. Not of one just
-/// harvested: a fruit seen there would count as still on the tree, and a neighbour's cut
-/// sighting must not.
+/// The track `s` belongs to: the nearest within [`SAME_FRUIT_M`], or, for a sighting of a
+/// fruit partly out of sight, within [`SAME_FRUIT_PARTIAL_M`] of one seen whole. Not of one
+/// just harvested: a fruit seen there would count as still on the tree, and a neighbour's
+/// partial sighting must not.
 fn track_of(tracks: &[Track], s: &Sighting) -> Option<usize> {
     let reach = |t: &Track| {
-        if s.cut && t.whole_seen && !t.believed_harvested {
-            SAME_FRUIT_CUT_M
+        if s.partial && t.whole_seen && !t.believed_harvested {
+            SAME_FRUIT_PARTIAL_M
         } else {
             SAME_FRUIT_M
         }
@@ -771,7 +774,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                 ned,
                 peduncle_ned: ped,
                 stem_seen: f.peduncle_arm_m.is_some(),
-                cut: f.at_frame_edge,
+                partial: f.partly_hidden(),
                 size_mm: f.longest_mm(),
             };
             match track_of(tracks, &seen) {
@@ -1155,14 +1158,14 @@ enum StepChoice {
 mod tests {
     use super::*;
 
-    fn sighting(x_mm: f64, cut: bool, stem_seen: bool) -> Sighting {
+    fn sighting(x_mm: f64, partial: bool, stem_seen: bool) -> Sighting {
         let ned = Point3::new(x_mm / 1000.0, 0.0, -2.0);
         Sighting {
             ned,
             peduncle_ned: ned - Vector3::new(0.0, 0.0, 0.1),
             stem_seen,
-            cut,
-            size_mm: if cut { 60.0 } else { 90.0 },
+            partial,
+            size_mm: if partial { 60.0 } else { 90.0 },
         }
     }
 
@@ -1179,13 +1182,13 @@ mod tests {
     }
 
     #[test]
-    fn a_cut_sighting_reaches_farther_to_a_fruit_seen_whole_and_not_just_harvested() {
+    fn a_partial_sighting_reaches_farther_to_a_fruit_seen_whole_and_not_just_harvested() {
         let whole = [Track::new(0, &sighting(0.0, false, false))];
-        let cut_only = [Track::new(0, &sighting(0.0, true, false))];
+        let partial_only = [Track::new(0, &sighting(0.0, true, false))];
         assert_eq!(track_of(&whole, &sighting(70.0, true, false)), Some(0));
         assert_eq!(track_of(&whole, &sighting(70.0, false, false)), None);
         assert_eq!(track_of(&whole, &sighting(85.0, true, false)), None);
-        assert_eq!(track_of(&cut_only, &sighting(70.0, true, false)), None);
+        assert_eq!(track_of(&partial_only, &sighting(70.0, true, false)), None);
         let mut harvested = whole;
         harvested[0].believed_harvested = true;
         assert_eq!(track_of(&harvested, &sighting(70.0, true, false)), None);
@@ -1193,13 +1196,13 @@ mod tests {
     }
 
     #[test]
-    fn a_cut_sighting_never_moves_a_fruit_seen_whole() {
+    fn a_partial_sighting_never_moves_a_fruit_seen_whole() {
         let mut t = Track::new(0, &sighting(0.0, false, false));
         t.in_view = false;
         assert!(!t.sighted(&sighting(30.0, true, true)));
         assert!(t.in_view);
         assert_eq!(t.ned, sighting(0.0, false, false).ned);
-        assert!(!t.stem_seen, "nothing of the cut sighting is taken");
+        assert!(!t.stem_seen, "nothing of the partial sighting is taken");
         assert_eq!(t.size_mm, 90.0);
         // Seen whole again, it moves there.
         assert!(t.sighted(&sighting(10.0, false, true)));
@@ -1208,7 +1211,7 @@ mod tests {
     }
 
     #[test]
-    fn a_fruit_only_ever_cut_follows_its_latest_sighting_until_seen_whole() {
+    fn a_fruit_only_ever_partly_seen_follows_its_latest_sighting_until_seen_whole() {
         let mut t = Track::new(0, &sighting(0.0, true, false));
         assert!(t.sighted(&sighting(20.0, true, false)));
         assert_eq!(t.ned.x, 0.02);

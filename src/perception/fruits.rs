@@ -7,7 +7,7 @@ use nalgebra::Point3;
 
 use super::detector::Instance;
 use super::peduncle::{self, Peduncle, PeduncleError, PeduncleSearch};
-use super::pose::{estimate, FruitPose, PoseSettings, Roi};
+use super::pose::{estimate, FruitPose, PoseSettings, Roi, HIDDEN_BORDER_SHARE};
 use crate::model::camera::Camera;
 use crate::model::workspace::WorkspaceMap;
 
@@ -56,6 +56,14 @@ impl Fruit {
     /// 1.1 mm short, median, 4.6 mm long at the 95th percentile (`sitl/tests/perception.rs`).
     pub fn longest_mm(&self) -> f64 {
         self.pose.extents_m.iter().copied().fold(0.0, f64::max) * 1000.0
+    }
+
+    /// Part of it is out of sight: its box is cut by the picture's border, or more than
+    /// [`HIDDEN_BORDER_SHARE`] of its outline is hidden by something nearer. Its centre is
+    /// then less sure than one seen whole (pulled towards the part in view, or found by a
+    /// sphere through the part in view).
+    pub fn partly_hidden(&self) -> bool {
+        self.at_frame_edge || self.pose.hidden_share > HIDDEN_BORDER_SHARE
     }
 }
 
@@ -267,6 +275,15 @@ mod tests {
             !a.at_frame_edge && !b.at_frame_edge,
             "both inside the picture"
         );
+        assert!(!a.partly_hidden() && !b.partly_hidden(), "nothing in front");
+        let mut cut = a.clone();
+        cut.at_frame_edge = true;
+        assert!(cut.partly_hidden());
+        let mut behind = a.clone();
+        behind.pose.hidden_share = HIDDEN_BORDER_SHARE;
+        assert!(!behind.partly_hidden(), "at the share, not past it");
+        behind.pose.hidden_share = HIDDEN_BORDER_SHARE + 0.01;
+        assert!(behind.partly_hidden());
         // Bare spheres: no stem above them.
         assert!(a.peduncle.is_err() && a.peduncle_arm_m.is_none());
     }
