@@ -113,7 +113,7 @@ enum Command {
     },
     /// Detect and locate fruit in one RGB-D frame: poses in the camera and arm frames, closest
     /// first, and whether the arms can harvest each from where the vehicle is.
-    Perceive(PerceiveArgs),
+    Perceive(cli::perceive::PerceiveArgs),
     /// Task-feasible workspace analysis: volumes, self-collision, camera coverage.
     Workspace {
         /// Voxel edge in mm (overrides workspace.resolution_mm).
@@ -133,48 +133,6 @@ enum Command {
     /// Watch a harvest live from a ground-station stream (listening only): the vehicle, the
     /// companion, the alarms; `--plain` prints a status line a second instead.
     Monitor(cli::monitor::MonitorArgs),
-}
-
-/// Arguments of `perceive`.
-#[derive(clap::Args)]
-struct PerceiveArgs {
-    /// Colour image (PNG, RGB8).
-    #[arg(long, value_name = "FILE.png")]
-    color: PathBuf,
-    /// Depth aligned to colour (16-bit PNG; units from the intrinsics file).
-    #[arg(long, value_name = "FILE.png")]
-    depth: PathBuf,
-    /// Colour intrinsics (width, height, fx, fy, cx, cy, depth_scale_m).
-    #[arg(long, value_name = "FILE.yaml")]
-    intrinsics: PathBuf,
-    /// An Ultralytics YOLOv8-seg ONNX export; the built-in avocado model when omitted.
-    #[arg(long, value_name = "FILE.onnx")]
-    model: Option<PathBuf>,
-    /// Minimum detection score.
-    #[arg(long, default_value_t = 0.25)]
-    conf: f32,
-    /// NMS IoU threshold.
-    #[arg(long, default_value_t = 0.7)]
-    iou: f32,
-    /// Machine-readable output.
-    #[arg(long)]
-    json: bool,
-    /// Draw masks, boxes and pose axes over the image to this PNG.
-    #[arg(long, value_name = "OUT.png")]
-    overlay: Option<PathBuf>,
-    /// Time the pipeline: after the usual (cold) run, N more on the same frame; the times are
-    /// then each stage's median over those N, with the cold run's total beside them.
-    #[arg(long, value_name = "N", value_parser = run_count)]
-    repeat: Option<usize>,
-}
-
-/// `--repeat`: a number of runs, at least one.
-fn run_count(s: &str) -> Result<usize, String> {
-    match s.parse::<usize>() {
-        Ok(0) => Err("at least 1 run is needed".into()),
-        Ok(n) => Ok(n),
-        Err(e) => Err(e.to_string()),
-    }
 }
 
 /// `--threads`: a clap error for a count the compute pool would refuse.
@@ -263,7 +221,7 @@ fn run(cli: Cli) -> Result<()> {
             attitude_deg,
             json,
         } => plan(cli.config, &target_arm_mm, &attitude_deg, json),
-        Command::Perceive(a) => perceive(cli.config, &a),
+        Command::Perceive(a) => cli::perceive::run(cli.config, &a),
         Command::Servo(a) => cli::servo::run(a),
         Command::Log(a) => cli::log::run(a),
         Command::Monitor(a) => cli::monitor::run(a, cli.config.as_deref()),
@@ -538,167 +496,6 @@ fn workspace(
         println!("  figure: {}", p.display());
     }
     Ok(())
-}
-
-fn perceive(config: Option<PathBuf>, a: &PerceiveArgs) -> Result<()> {
-    use avoharvest::perception::{
-        decode::DecodeSettings, overlay, pipeline::Pipeline, source::load_frame_files,
-    };
-    for (name, v) in [("--conf", a.conf), ("--iou", a.iou)] {
-        if !(v > 0.0 && v < 1.0) {
-            bail!("{name} must be in (0, 1) (got {v})");
-        }
-    }
-    let frame = load_frame_files(&a.color, &a.depth, &a.intrinsics)?;
-    let settings = DecodeSettings {
-        conf: a.conf,
-        iou: a.iou,
-        ..DecodeSettings::default()
-    };
-    let v = load_validated(config.as_deref(), None)?;
-    let detector = load_detector(a.model.as_deref(), settings)?;
-    let pipeline = Pipeline::new(detector, v);
-    let out = pipeline.run(&frame)?;
-    // The cold run answers (fruits, overlay); the warm runs only time the same work again.
-    let warm = match a.repeat {
-        Some(n) => Some(warm_timing(&pipeline, &frame, n)?),
-        None => None,
-    };
-    if let Some(path) = &a.overlay {
-        let camera = pipeline.camera_for(frame.intrinsics);
-        overlay::draw(&frame.color, &camera, &out.instances, &out.located.fruits)?
-            .save(path)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    let r3 = |p: &Point3<f64>| [p.x, p.y, p.z].map(|c| (c * 1e4).round() / 1e4);
-    if a.json {
-        let fruits: Vec<_> = out
-            .located
-            .fruits
-            .iter()
-            .map(|f| {
-                json!({
-                    "score": f.score,
-                    "class": f.class,
-                    "bbox_px": f.bbox_px,
-                    "mask_area_px": f.mask_area_px,
-                    "position_cam_m": r3(&f.pose.center_m),
-                    "position_arm_m": r3(&f.position_arm_m),
-                    "euler_rad": f.pose.euler_rad,
-                    "feasible": f.feasible,
-                    "peduncle": match &f.peduncle {
-                        Ok(p) => json!({
-                            "grasp_cam_m": r3(&p.grasp_m),
-                            "grasp_arm_m": f.peduncle_arm_m.as_ref().map(r3),
-                        }),
-                        Err(e) => json!({"reason": e.to_string()}),
-                    },
-                })
-            })
-            .collect();
-        let unlocated: Vec<_> = out
-            .located
-            .rejected
-            .iter()
-            .map(|(b, why)| json!({"bbox_px": b, "reason": why}))
-            .collect();
-        let mut v = json!({"fruits": fruits, "unlocated": unlocated});
-        match warm {
-            None => v["timing_ms"] = timing_json(&out.timing),
-            Some(t) => {
-                v["timing_ms"] = timing_json(&t);
-                v["first_total"] = json!(round_ms(out.timing.total));
-                v["repeat"] = json!(a.repeat);
-                v["threads"] = json!(pipeline.detector.threads());
-            }
-        }
-        println!("{v}");
-        return Ok(());
-    }
-    let (w, h) = pipeline.detector.input_size();
-    println!(
-        "{} fruit(s) located, {} detection(s) without a pose (model input {w}x{h})",
-        out.located.fruits.len(),
-        out.located.rejected.len()
-    );
-    for (n, f) in out.located.fruits.iter().enumerate() {
-        let c = f.pose.center_m;
-        let p = f.position_arm_m * 1e3;
-        println!(
-            "  {}. score {:.2}  camera ({:.3}, {:.3}, {:.3}) m  arm ({:.0}, {:.0}, {:.0}) mm  {}",
-            n + 1,
-            f.score,
-            c.x,
-            c.y,
-            c.z,
-            p.x,
-            p.y,
-            p.z,
-            if f.feasible {
-                "harvestable here"
-            } else {
-                "needs a reposition"
-            }
-        );
-    }
-    for (b, why) in &out.located.rejected {
-        println!("  box {b:?}: {why}");
-    }
-    let t = warm.unwrap_or(out.timing);
-    println!(
-        "  time: preprocess {:.1} ms, inference {:.1} ms, postprocess {:.1} ms, pose {:.2} ms, total {:.1} ms",
-        t.preprocess, t.inference, t.postprocess, t.pose, t.total
-    );
-    if let Some(n) = a.repeat {
-        println!(
-            "  (medians of {n} warm {}, network on {} {}; the cold run took {:.1} ms)",
-            if n == 1 { "run" } else { "runs" },
-            pipeline.detector.threads(),
-            if pipeline.detector.threads() == 1 {
-                "thread"
-            } else {
-                "threads"
-            },
-            out.timing.total
-        );
-    }
-    Ok(())
-}
-
-/// Each stage's median over `n` more runs of `pipeline` on `frame`. A line on stderr every
-/// 10 runs of a long series says it is still going, leaving stdout to the result.
-fn warm_timing(
-    pipeline: &avoharvest::perception::pipeline::Pipeline,
-    frame: &avoharvest::perception::source::RgbdFrame,
-    n: usize,
-) -> Result<avoharvest::perception::pipeline::Timing> {
-    use avoharvest::perception::pipeline::Timing;
-    let mut runs = Vec::with_capacity(n);
-    for i in 1..=n {
-        runs.push(pipeline.run(frame)?.timing);
-        if n >= 20 && i % 10 == 0 {
-            eprintln!(
-                "perceive: {i}/{n} warm runs, last total {:.1} ms",
-                runs[i - 1].total
-            );
-        }
-    }
-    Timing::median(&runs).context("--repeat: no warm run")
-}
-
-/// Milliseconds to the microsecond, as the JSON prints them.
-fn round_ms(v: f64) -> f64 {
-    (v * 1e3).round() / 1e3
-}
-
-fn timing_json(t: &avoharvest::perception::pipeline::Timing) -> serde_json::Value {
-    json!({
-        "preprocess": round_ms(t.preprocess),
-        "inference": round_ms(t.inference),
-        "postprocess": round_ms(t.postprocess),
-        "pose": round_ms(t.pose),
-        "total": round_ms(t.total),
-    })
 }
 
 /// The detector `run` and `perceive` use: the model at `path` (an Ultralytics YOLOv8-seg ONNX

@@ -525,6 +525,38 @@ fn perceive_repeat_reports_warm_medians_beside_the_cold_run() {
     assert!(!once["fruits"].as_array().unwrap().is_empty(), "{once}");
     assert_eq!(v["fruits"], once["fruits"]);
     assert_eq!(v["unlocated"], once["unlocated"]);
+    assert!(once.get("profile").is_none() && v.get("profile").is_none());
+    // --profile: each kind of operation and the slowest nodes, over the --repeat runs.
+    let (rc, out, err) = perceive(&["--repeat", "3", "--profile"]);
+    assert_eq!(rc, 0, "{err}");
+    let p = json(&out)["profile"].clone();
+    assert_eq!(p["runs"], 3, "{p}");
+    assert!(p["network_ms"].as_f64().unwrap() > 0.0, "{p}");
+    let ops = p["ops"].as_array().unwrap();
+    let nodes: u64 = ops.iter().map(|o| o["nodes"].as_u64().unwrap()).sum();
+    assert!(nodes > 100, "{nodes} nodes: {p}");
+    let ms = |v: &Value| v["ms"].as_f64().unwrap();
+    assert!(
+        ops.windows(2).all(|w| ms(&w[0]) >= ms(&w[1])),
+        "slowest first: {p}"
+    );
+    let all = p["nodes"].as_array().unwrap();
+    assert_eq!(all.len() as u64, nodes, "every node once: {p}");
+    assert!(all.windows(2).all(|w| ms(&w[0]) >= ms(&w[1])), "{p}");
+    assert!(
+        ms(&all[0]) <= ms(&ops[0]) + 1e-9,
+        "one node within its kind: {p}"
+    );
+    // A matrix product says what it multiplies.
+    let says_k = |n: &Value| {
+        let info = n["info"].as_array().unwrap();
+        info.iter().any(|l| l.as_str().unwrap().contains(" k:"))
+    };
+    assert!(
+        all.iter().any(|n| n["op"] == "OptMatMul" && says_k(n)),
+        "{p}"
+    );
+    assert_eq!(json(&out)["fruits"], once["fruits"]);
     // A count the command cannot use: clap's error naming the option, non-zero exit.
     for (flag, bad) in [("--repeat", "0"), ("--repeat", "three"), ("--threads", "0")] {
         let (rc, out, err) = perceive(&[flag, bad]);

@@ -216,3 +216,63 @@ fn the_perception_worker_gives_what_the_pipeline_gives() {
     assert_eq!(got.instances, direct.instances);
     assert_eq!(got.located.rejected, direct.located.rejected);
 }
+
+#[test]
+fn a_profiled_run_gives_what_a_plain_run_gives_and_times_every_node_once() {
+    let det = Detector::builtin(DecodeSettings::default()).expect("built-in model loads");
+    let img = image::open(fixtures().join("00019.png")).unwrap().to_rgb8();
+    let size = img.dimensions();
+    let plain = det
+        .postprocess(
+            &det.infer(det.preprocess(img.as_raw(), size).unwrap())
+                .unwrap(),
+        )
+        .unwrap();
+    let (raw, nodes) = det
+        .infer_profiled(det.preprocess(img.as_raw(), size).unwrap())
+        .unwrap();
+    assert!(!plain.is_empty());
+    assert_eq!(det.postprocess(&raw).unwrap(), plain);
+    // Every node ran once, in an order, each with its kind and output shape.
+    assert!(nodes.len() > 100, "{} nodes", nodes.len());
+    let mut ids: Vec<usize> = nodes.iter().map(|n| n.node).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids.len(), nodes.len(), "a node timed twice");
+    assert!(nodes.iter().all(|n| !n.op.is_empty() && n.ms >= 0.0));
+    assert!(nodes.iter().any(|n| n.shape.len() == 4 && n.shape[1] == 32));
+}
+
+#[test]
+fn more_networks_than_threads_on_one_pool_at_once_give_what_each_gives_alone() {
+    // A perception worker and a bench, or tests side by side, may run networks on the shared
+    // pool at the same moment; each must get its own answer, and none may panic (tract's
+    // per-thread scratch is borrowed once per thread, so a pool thread must never take up a
+    // waiting network while it waits inside another one's matrix product).
+    let pool = avoharvest::threads::ComputePool::new(2).unwrap();
+    let img = image::open(fixtures().join("00019.png")).unwrap().to_rgb8();
+    let size = img.dimensions();
+    let alone = Detector::builtin(DecodeSettings::default())
+        .unwrap()
+        .detect(img.as_raw(), size)
+        .unwrap();
+    std::thread::scope(|s| {
+        let runs: Vec<_> = (0..4)
+            .map(|_| {
+                let (pool, img) = (&pool, &img);
+                s.spawn(move || {
+                    let mut det = Detector::builtin(DecodeSettings::default()).unwrap();
+                    det.set_pool(pool);
+                    (0..3)
+                        .map(|_| det.detect(img.as_raw(), size).unwrap())
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for r in runs {
+            for got in r.join().expect("no panic") {
+                assert_eq!(got, alone);
+            }
+        }
+    });
+}

@@ -2,4 +2,5 @@
 
 pub mod log;
 pub mod monitor;
+pub mod perceive;
 pub mod servo;

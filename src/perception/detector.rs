@@ -13,6 +13,8 @@ use super::decode::{self, DecodeSettings, Detection, LayoutError};
 use super::letterbox::Letterbox;
 use crate::threads::{self, ComputePool};
 
+pub mod profile;
+
 /// Why the detector could not be built or run.
 #[derive(Debug, thiserror::Error)]
 pub enum DetectorError {
@@ -188,6 +190,18 @@ fn softmax_on_last_axis(mut model: TypedModel) -> TractResult<TypedModel> {
     Ok(model)
 }
 
+/// Output `i` of a run: its shape and values.
+fn output(out: &TVec<TValue>, i: usize) -> Result<(Vec<usize>, Vec<f32>), DetectorError> {
+    let t = out
+        .get(i)
+        .ok_or_else(|| DetectorError::Run(format!("output {i} missing")))?;
+    let v = t
+        .try_as_plain_ram()
+        .and_then(|p| p.as_slice::<f32>().map(<[f32]>::to_vec))
+        .map_err(|e| DetectorError::Run(format!("output {i}: {e:#}")))?;
+    Ok((t.shape().to_vec(), v))
+}
+
 impl Detector {
     /// Loads and optimizes the model at `path`. A model exported with dynamic axes runs at
     /// `fallback_input` (width, height), which must then be a multiple of 32.
@@ -343,24 +357,28 @@ impl Detector {
 
     /// Runs the network.
     pub fn infer(&self, input: Input) -> Result<RawOutput, DetectorError> {
+        self.run_network(input, |plan, inputs| plan.run(inputs))
+    }
+
+    /// Runs the network once through `run` (a plain run, or one that times its nodes) on the
+    /// caller's thread, its matrix products on the compute pool. Not the whole network inside
+    /// the pool, though that wakes fewer threads per product: a pool thread waiting inside
+    /// one product may take up another caller's network, and tract's per-thread scratch is
+    /// then borrowed twice (it panics; two perception tests side by side aborted that way).
+    fn run_network(
+        &self,
+        input: Input,
+        run: impl FnOnce(&Plan, TVec<TValue>) -> TractResult<TVec<TValue>>,
+    ) -> Result<RawOutput, DetectorError> {
+        let Input { letterbox, tensor } = input;
         let out = multithread_tract_scope(self.executor.clone(), || {
-            self.plan.run(tvec!(input.tensor.into()))
+            run(&self.plan, tvec!(tensor.into()))
         })
         .map_err(|e| DetectorError::Run(format!("{e:#}")))?;
-        let take = |i: usize| -> Result<(Vec<usize>, Vec<f32>), DetectorError> {
-            let t = out
-                .get(i)
-                .ok_or_else(|| DetectorError::Run(format!("output {i} missing")))?;
-            let v = t
-                .try_as_plain_ram()
-                .and_then(|p| p.as_slice::<f32>().map(<[f32]>::to_vec))
-                .map_err(|e| DetectorError::Run(format!("output {i}: {e:#}")))?;
-            Ok((t.shape().to_vec(), v))
-        };
         Ok(RawOutput {
-            letterbox: input.letterbox,
-            boxes: take(0)?,
-            protos: take(1)?,
+            letterbox,
+            boxes: output(&out, 0)?,
+            protos: output(&out, 1)?,
         })
     }
 

@@ -40,13 +40,7 @@ impl Timing {
         }
         let median = |stage: fn(&Timing) -> f64| {
             let mut v: Vec<f64> = runs.iter().map(stage).collect();
-            v.sort_by(f64::total_cmp);
-            let n = v.len();
-            if n % 2 == 1 {
-                v[n / 2]
-            } else {
-                (v[n / 2 - 1] + v[n / 2]) / 2.0
-            }
+            median(&mut v).unwrap_or(0.0)
         };
         Some(Timing {
             preprocess: median(|t| t.preprocess),
@@ -55,6 +49,18 @@ impl Timing {
             pose: median(|t| t.pose),
             total: median(|t| t.total),
         })
+    }
+}
+
+/// The median of `v` (sorted in place; the mean of the middle two for an even count), or
+/// `None` when it is empty.
+pub fn median(v: &mut [f64]) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some((v[n / 2 - 1] + v[n / 2]) / 2.0),
     }
 }
 
