@@ -30,5 +30,6 @@ limits:                         # the defaults, written out
   time_budget_s: 900            # from the start to the end action (s)
   max_attempts: 2               # harvest tries per fruit before it is skipped
   max_repositions: 3            # reposition steps towards one fruit before it is skipped as infeasible
+  require_seen_stem: true       # harvest only fruit whose stem a look has seen
 
 end: land                       # after the last station or a budget: land | rtl | hold

@@ -104,6 +104,7 @@ fn limits_default_to_the_documented_values() {
     assert_eq!(l.time_budget_s, 900.0);
     assert_eq!(l.max_attempts, 2);
     assert_eq!(l.max_repositions, 3);
+    assert!(l.require_seen_stem);
 }
 
 #[test]
@@ -141,6 +142,20 @@ fn optional_keys_take_their_defaults() {
             max_attempts: 4,
             ..Limits::default()
         }
+    );
+    // The stem rule can be turned off; anything but a boolean is refused where it stands.
+    let with = |v: &str| {
+        DEMO_YAML.replace(
+            "require_seen_stem: true ",
+            &format!("require_seen_stem: {v} "),
+        )
+    };
+    let m = Mission::parse(&with("false"), "m.yaml").unwrap();
+    assert!(!m.limits.require_seen_stem);
+    let e = syntax_error(&with("3"));
+    assert!(
+        e.contains("require_seen_stem") || e.contains("boolean"),
+        "{e}"
     );
 }
 

@@ -16,7 +16,7 @@ use avoharvest::tlog::read::{read_all, Record};
 use avoharvest::tlog::series::FlightSeries;
 use avoharvest::tlog::summary::{summarise_bytes, summarise_file_with};
 use avoharvest_sitl::demo::Conditions;
-use flight::{fly, fly_with, short_mission};
+use flight::{fly, fly_seeing, fly_with, short_mission};
 use mavlink::dialects::ardupilotmega::MavMessage;
 use std::path::Path;
 
@@ -98,18 +98,24 @@ fn a_short_mission_harvests_reports_and_lands() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// The flight completed, saw fruit and attempted none, safely; its summary.
+fn nothing_attempted(flight: &flight::Flight) -> &avoharvest_sitl::demo::DemoSummary {
+    let s = &flight.summary;
+    eprintln!("{}", serde_json::to_string_pretty(s).unwrap());
+    assert_eq!(s.final_ack, "MAV_RESULT_ACCEPTED");
+    assert!(s.fruits_seen >= 1);
+    assert_eq!(s.fruits_attempted, 0, "{:?}", s.fruits);
+    assert_eq!(s.safety_violations, 0, "{:?}", s.violations);
+    s
+}
+
 #[test]
 fn fruit_too_long_for_the_iris_are_skipped_and_said_so() {
     let mut v = avoharvest::load_validated(None, None).unwrap();
     // Shorter than any fruit of the scene (70-110 mm long): each is too long to be sent for.
     v.robot.fruit_max_mm = 40.0;
     let flight = fly_with(v, None, Conditions::default(), "too-long");
-    let s = flight.summary;
-    eprintln!("{}", serde_json::to_string_pretty(&s).unwrap());
-    assert_eq!(s.final_ack, "MAV_RESULT_ACCEPTED");
-    assert!(s.fruits_seen >= 1);
-    assert_eq!(s.fruits_attempted, 0, "{:?}", s.fruits);
-    assert_eq!(s.safety_violations, 0, "{:?}", s.violations);
+    let s = nothing_attempted(&flight);
     for f in &s.fruits {
         assert!(
             f.companion.contains("too long for the iris") && f.companion.contains("40 mm"),
@@ -118,6 +124,37 @@ fn fruit_too_long_for_the_iris_are_skipped_and_said_so() {
             f.companion
         );
     }
+    let _ = std::fs::remove_dir_all(flight.dir);
+}
+
+#[test]
+fn fruit_whose_stem_is_never_seen_are_skipped_and_said_so() {
+    let v = avoharvest::load_validated(None, None).unwrap();
+    // A stem search that never finds one: the fixer could only aim from the fruit's shape.
+    let blind = |p: &mut avoharvest::perception::pipeline::Pipeline| {
+        p.peduncle.settings.min_inliers = usize::MAX;
+    };
+    let flight = fly_seeing(v, blind, None, Conditions::default(), "no-stem");
+    let s = nothing_attempted(&flight);
+    let (mut skipped, mut looked) = (0, 0);
+    for f in &s.fruits {
+        assert!(!f.stem_seen, "fruit {}", f.id);
+        if f.companion.contains("stem not seen") {
+            assert!(f.companion.contains("require_seen_stem"), "{}", f.companion);
+            skipped += 1;
+            // Brought where its stem should be in view first, where such a place is in reach.
+            looked += usize::from(f.stem_look);
+        } else {
+            // Else too long for the iris, or out of view at the station's last look.
+            assert!(
+                f.companion.contains("too long for the iris") || f.companion.starts_with("left: "),
+                "fruit {}: {}",
+                f.id,
+                f.companion
+            );
+        }
+    }
+    assert!(skipped >= 1 && looked >= 1, "{:?}", s.fruits);
     let _ = std::fs::remove_dir_all(flight.dir);
 }
 

@@ -111,6 +111,11 @@ pub struct Limits {
     pub max_attempts: u32,
     /// Reposition steps towards one fruit before it is skipped as infeasible.
     pub max_repositions: u32,
+    /// Harvest only a fruit whose stem a look has seen; one whose stem stays out of sight
+    /// (after the move to bring it into view) is skipped. Without a seen stem the fixer aims
+    /// at a point from the fruit's shape, whose jaw missed the stem on 13 of 29 attempts over
+    /// three twenty-seed demo runs, against 35 of 403 on a seen stem.
+    pub require_seen_stem: bool,
 }
 
 impl Default for Limits {
@@ -123,6 +128,7 @@ impl Default for Limits {
             time_budget_s: 900.0,
             max_attempts: 2,
             max_repositions: 3,
+            require_seen_stem: true,
         }
     }
 }

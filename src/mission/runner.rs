@@ -16,8 +16,9 @@
 //! whose stem no look has seen is first brought, once, where the camera sees its stem too
 //! ([`crate::plan::Planner::stem_view`]), and so is one that must be moved anyway. A fruit is
 //! skipped, with the reason, when it stays out of reach after `max_repositions` moves, when
-//! moving cannot help, or after `max_attempts` failed harvests. A harvest the sequence
-//! completed counts once the next look no longer sees the fruit on the tree. Budgets (fruits
+//! moving cannot help, when its stem stays unseen (`require_seen_stem`), or after
+//! `max_attempts` failed harvests. A harvest the sequence completed counts once the next look
+//! no longer sees the fruit on the tree. Budgets (fruits
 //! per station and mission, the operator's maximum, time, battery reserve) end a station or
 //! the mission; the mission's end action follows. A stop of the link (operator abort, link
 //! loss, pilot takeover, low battery) ends it at once: the arms stow, nothing more is sent.
@@ -52,6 +53,10 @@ pub const SAME_FRUIT_M: f64 = 0.05;
 /// 110, 114). Matched to a neighbour by mistake, it changes nothing: such a sighting never
 /// moves a fruit seen whole.
 pub const SAME_FRUIT_PARTIAL_M: f64 = 0.08;
+/// Two sightings of one look closer than this are one fruit the detector boxed twice (m): the
+/// detector's overlapping boxes of one fruit put their centres within a few millimetres,
+/// two fruit side by side are 4 cm or more apart centre to centre.
+pub const SAME_LOOK_TWICE_M: f64 = 0.025;
 /// Looks per station before the runner moves on (a detector that keeps finding new fruit
 /// must not hold the vehicle at one tree for ever).
 pub const MAX_LOOKS: u32 = 40;
@@ -310,22 +315,65 @@ impl Track {
     }
 }
 
-/// The track `s` belongs to: the nearest within [`SAME_FRUIT_M`], or, for a sighting of a
-/// fruit partly out of sight, within [`SAME_FRUIT_PARTIAL_M`] of one seen whole. Not of one
-/// just harvested: a fruit seen there would count as still on the tree, and a neighbour's
-/// partial sighting must not.
-fn track_of(tracks: &[Track], s: &Sighting) -> Option<usize> {
-    let reach = |t: &Track| {
-        if s.partial && t.whole_seen && !t.believed_harvested {
-            SAME_FRUIT_PARTIAL_M
-        } else {
-            SAME_FRUIT_M
+/// How near track `t` a sighting `s` must be to be that fruit: [`SAME_FRUIT_M`], or, for a
+/// sighting of a fruit partly out of sight, [`SAME_FRUIT_PARTIAL_M`] of one seen whole. Not
+/// of one just harvested: a fruit seen there would count as still on the tree, and a
+/// neighbour's partial sighting must not.
+fn reach(t: &Track, s: &Sighting) -> f64 {
+    if s.partial && t.whole_seen && !t.believed_harvested {
+        SAME_FRUIT_PARTIAL_M
+    } else {
+        SAME_FRUIT_M
+    }
+}
+
+/// What a sighting of a look is to the fruits already seen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Match {
+    /// That track's fruit.
+    Track(usize),
+    /// A fruit not seen before.
+    New,
+    /// The same fruit as another sighting of the look (the detector's boxes overlapped).
+    Twice,
+}
+
+/// Each sighting of one look against `tracks`: pairs in reach ([`reach`]) are taken nearest
+/// first, each track and each sighting once, since one look cannot see one fruit twice: a
+/// neighbour 4-5 cm away (clusters put fruit that close) is not taken for the fruit beside
+/// it, nor the fruit's estimate moved onto it. A sighting left over is a new fruit, unless it
+/// lies within [`SAME_LOOK_TWICE_M`] of a sighting given to a track or of a new one before it
+/// (in the look's order, closest to the camera first).
+fn assign(tracks: &[Track], seen: &[Sighting]) -> Vec<Match> {
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (i, s) in seen.iter().enumerate() {
+        for (k, t) in tracks.iter().enumerate() {
+            let d = (t.ned - s.ned).norm();
+            if d < reach(t, s) {
+                pairs.push((d, i, k));
+            }
         }
-    };
-    let dist = |t: &Track| (t.ned - s.ned).norm();
-    (0..tracks.len())
-        .filter(|&k| dist(&tracks[k]) < reach(&tracks[k]))
-        .min_by(|&a, &b| dist(&tracks[a]).total_cmp(&dist(&tracks[b])))
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut out: Vec<Option<Match>> = vec![None; seen.len()];
+    let mut taken = vec![false; tracks.len()];
+    for (_, i, k) in pairs {
+        if out[i].is_none() && !taken[k] {
+            out[i] = Some(Match::Track(k));
+            taken[k] = true;
+        }
+    }
+    for i in 0..seen.len() {
+        if out[i].is_some() {
+            continue;
+        }
+        let twice = (0..seen.len()).any(|j| {
+            matches!(out[j], Some(Match::Track(_) | Match::New))
+                && (seen[j].ned - seen[i].ned).norm() < SAME_LOOK_TWICE_M
+        });
+        out[i] = Some(if twice { Match::Twice } else { Match::New });
+    }
+    out.into_iter().flatten().collect()
 }
 
 /// Runs `mission` with `crew`; `max_fruits` is the operator's limit (0 = none). `note` gets
@@ -765,34 +813,38 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             t.in_view = false;
         }
         let mount = self.crew.mounting;
-        let mut new = 0;
-        for f in &perceived.located.fruits {
-            let ned = mount.to_ned(&pose, &f.position_arm_m);
-            let ped = mount.to_ned(&pose, &f.grasp_arm_m());
-            let seen_s = self.elapsed();
-            let seen = Sighting {
-                ned,
-                peduncle_ned: ped,
+        let sightings: Vec<Sighting> = perceived
+            .located
+            .fruits
+            .iter()
+            .map(|f| Sighting {
+                ned: mount.to_ned(&pose, &f.position_arm_m),
+                peduncle_ned: mount.to_ned(&pose, &f.grasp_arm_m()),
                 stem_seen: f.peduncle_arm_m.is_some(),
                 partial: f.partly_hidden(),
                 size_mm: f.longest_mm(),
-            };
-            match track_of(tracks, &seen) {
-                Some(k) => {
+            })
+            .collect();
+        let seen_s = self.elapsed();
+        let mut new = 0;
+        for (seen, m) in sightings.iter().zip(assign(tracks, &sightings)) {
+            match m {
+                Match::Track(k) => {
                     let t = &mut tracks[k];
-                    if t.sighted(&seen) {
+                    if t.sighted(seen) {
                         let rec = &mut self.report.fruits[t.rec];
                         rec.ned_m = t.ned.coords.into();
                         rec.stem_seen = t.stem_seen;
                     }
                 }
-                None => {
+                Match::Twice => {}
+                Match::New => {
                     new += 1;
                     self.report.seen += 1;
                     self.report.fruits.push(FruitRecord {
                         id: self.report.seen,
                         station,
-                        ned_m: ned.coords.into(),
+                        ned_m: seen.ned.coords.into(),
                         seen_s,
                         stem_seen: seen.stem_seen,
                         stem_look: false,
@@ -800,7 +852,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                         attempts: Vec::new(),
                         outcome: FruitOutcome::Left(String::new()),
                     });
-                    tracks.push(Track::new(self.report.fruits.len() - 1, &seen));
+                    tracks.push(Track::new(self.report.fruits.len() - 1, seen));
                 }
             }
         }
@@ -896,6 +948,22 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                             tracks[k].stem_looked = true;
                             return Some(StepChoice::SeeStem(k, p.body_m));
                         }
+                    }
+                    if unseen && self.mission.limits.require_seen_stem {
+                        tracks[k].done = true;
+                        let rec = &mut self.report.fruits[tracks[k].rec];
+                        let why = if tracks[k].stem_looked {
+                            "stem not seen, also from where it should be in view"
+                        } else {
+                            "stem not seen, and no place in reach shows it"
+                        };
+                        rec.outcome = FruitOutcome::Skipped(format!(
+                            "{why} (limits.require_seen_stem: the fixer would aim at a \
+                             point from the fruit's shape)"
+                        ));
+                        let id = rec.id;
+                        self.say(format!("fruit {id} skipped: {why}"));
+                        continue;
                     }
                     return Some(StepChoice::Harvest(k, Box::new(plan)));
                 }
@@ -1169,6 +1237,11 @@ mod tests {
         }
     }
 
+    /// Where each sighting went, one look at a time.
+    fn one(tracks: &[Track], s: Sighting) -> Match {
+        assign(tracks, &[s])[0]
+    }
+
     #[test]
     fn a_sighting_belongs_to_the_nearest_track_in_reach() {
         let tracks = [
@@ -1176,23 +1249,52 @@ mod tests {
             Track::new(1, &sighting(70.0, false, false)),
         ];
         // 40 mm from the first, 30 from the second: the nearer, not the first in the list.
-        assert_eq!(track_of(&tracks, &sighting(40.0, false, false)), Some(1));
-        assert_eq!(track_of(&tracks, &sighting(-45.0, false, false)), Some(0));
-        assert_eq!(track_of(&tracks, &sighting(-55.0, false, false)), None);
+        assert_eq!(one(&tracks, sighting(40.0, false, false)), Match::Track(1));
+        assert_eq!(one(&tracks, sighting(-45.0, false, false)), Match::Track(0));
+        assert_eq!(one(&tracks, sighting(-55.0, false, false)), Match::New);
     }
 
     #[test]
     fn a_partial_sighting_reaches_farther_to_a_fruit_seen_whole_and_not_just_harvested() {
         let whole = [Track::new(0, &sighting(0.0, false, false))];
         let partial_only = [Track::new(0, &sighting(0.0, true, false))];
-        assert_eq!(track_of(&whole, &sighting(70.0, true, false)), Some(0));
-        assert_eq!(track_of(&whole, &sighting(70.0, false, false)), None);
-        assert_eq!(track_of(&whole, &sighting(85.0, true, false)), None);
-        assert_eq!(track_of(&partial_only, &sighting(70.0, true, false)), None);
+        assert_eq!(one(&whole, sighting(70.0, true, false)), Match::Track(0));
+        assert_eq!(one(&whole, sighting(70.0, false, false)), Match::New);
+        assert_eq!(one(&whole, sighting(85.0, true, false)), Match::New);
+        assert_eq!(one(&partial_only, sighting(70.0, true, false)), Match::New);
         let mut harvested = whole;
         harvested[0].believed_harvested = true;
-        assert_eq!(track_of(&harvested, &sighting(70.0, true, false)), None);
-        assert_eq!(track_of(&harvested, &sighting(45.0, true, false)), Some(0));
+        assert_eq!(one(&harvested, sighting(70.0, true, false)), Match::New);
+        assert_eq!(
+            one(&harvested, sighting(45.0, true, false)),
+            Match::Track(0)
+        );
+    }
+
+    #[test]
+    fn one_look_gives_each_fruit_one_sighting_and_a_neighbour_its_own() {
+        let tracks = [Track::new(0, &sighting(0.0, false, false))];
+        // The fruit and, 44 mm beside it, a neighbour partly behind it: the nearer pair first,
+        // whatever the look's order, and the neighbour is a fruit of its own.
+        let look = [sighting(44.0, true, false), sighting(3.0, false, false)];
+        assert_eq!(assign(&tracks, &look), vec![Match::New, Match::Track(0)]);
+        // Seen alone, the neighbour would be taken for the fruit (within 8 cm, partly hidden).
+        assert_eq!(one(&tracks, sighting(44.0, true, false)), Match::Track(0));
+        // One fruit boxed twice, a few millimetres apart: one sighting, the other dropped,
+        // for a fruit seen before and for a new one alike.
+        let look = [sighting(2.0, false, false), sighting(6.0, false, false)];
+        assert_eq!(assign(&tracks, &look), vec![Match::Track(0), Match::Twice]);
+        let look = [
+            sighting(200.0, false, false),
+            sighting(210.0, false, false),
+            sighting(250.0, false, false),
+        ];
+        assert_eq!(
+            assign(&tracks, &look),
+            vec![Match::New, Match::Twice, Match::New],
+            "25 mm apart or more: two fruit"
+        );
+        assert!(assign(&tracks, &[]).is_empty());
     }
 
     #[test]

@@ -51,9 +51,21 @@ pub fn fly(fault: Option<Fault>, conditions: Conditions, name: &str) -> Flight {
 
 /// As [`fly`], the companion configured by `v`.
 pub fn fly_with(v: Validated, fault: Option<Fault>, conditions: Conditions, name: &str) -> Flight {
+    fly_seeing(v, |_| {}, fault, conditions, name)
+}
+
+/// As [`fly_with`], the companion's perception changed by `tweak` first.
+pub fn fly_seeing(
+    v: Validated,
+    tweak: impl FnOnce(&mut Pipeline),
+    fault: Option<Fault>,
+    conditions: Conditions,
+    name: &str,
+) -> Flight {
     let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let detector = Detector::builtin(DecodeSettings::default()).unwrap();
-    let pipeline = Pipeline::new(detector, v.clone());
+    let mut pipeline = Pipeline::new(detector, v.clone());
+    tweak(&mut pipeline);
     let dir =
         std::env::temp_dir().join(format!("avoharvest-mission-{}-{name}", std::process::id()));
     let cfg = DemoConfig {
