@@ -895,6 +895,15 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         Ok(pose)
     }
 
+    /// Skips fruit `t` for good: its record says `why`, the ground station hears `short`.
+    fn skip(&mut self, t: &mut Track, why: String, short: &str) {
+        t.done = true;
+        let rec = &mut self.report.fruits[t.rec];
+        rec.outcome = FruitOutcome::Skipped(why);
+        let id = rec.id;
+        self.say(format!("fruit {id} skipped: {short}"));
+    }
+
     /// What to do next at the station: harvest the closest fruit the planner can reach, or
     /// move towards the closest one; `None` when nothing is left.
     fn next_step(
@@ -919,18 +928,16 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             if tracks[k].size_mm > fruit_max_mm {
                 // Side-on, the fruit passes through the iris lengthwise: a longer one is
                 // squeezed, not engulfed (README, SITL arm and fruit physics).
-                tracks[k].done = true;
-                let rec = &mut self.report.fruits[tracks[k].rec];
+                let size = tracks[k].size_mm;
                 let why = format!(
-                    "too long for the iris: {:.0} mm as measured, over arms.fruit_max_mm \
-                     ({fruit_max_mm:.0} mm)",
-                    tracks[k].size_mm
+                    "too long for the iris: {size:.0} mm as measured, over arms.fruit_max_mm \
+                     ({fruit_max_mm:.0} mm)"
                 );
-                let (id, size) = (rec.id, tracks[k].size_mm);
-                rec.outcome = FruitOutcome::Skipped(why);
-                self.say(format!(
-                    "fruit {id} skipped: too long for the iris ({size:.0} mm)"
-                ));
+                self.skip(
+                    &mut tracks[k],
+                    why,
+                    &format!("too long for the iris ({size:.0} mm)"),
+                );
                 continue;
             }
             let fruit_mm = mount.to_arm(pose, &tracks[k].ned) * 1000.0;
@@ -950,19 +957,16 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                         }
                     }
                     if unseen && self.mission.limits.require_seen_stem {
-                        tracks[k].done = true;
-                        let rec = &mut self.report.fruits[tracks[k].rec];
                         let why = if tracks[k].stem_looked {
                             "stem not seen, also from where it should be in view"
                         } else {
                             "stem not seen, and no place in reach shows it"
                         };
-                        rec.outcome = FruitOutcome::Skipped(format!(
+                        let full = format!(
                             "{why} (limits.require_seen_stem: the fixer would aim at a \
                              point from the fruit's shape)"
-                        ));
-                        let id = rec.id;
-                        self.say(format!("fruit {id} skipped: {why}"));
+                        );
+                        self.skip(&mut tracks[k], full, why);
                         continue;
                     }
                     return Some(StepChoice::Harvest(k, Box::new(plan)));
