@@ -145,9 +145,13 @@ fn fruit_whose_stem_is_never_seen_are_skipped_and_said_so() {
             // Brought where its stem should be in view first, where such a place is in reach.
             looked += usize::from(f.stem_look);
         } else {
-            // Else too long for the iris, or out of view at the station's last look.
+            // Else skipped or left for a reason of its own (too long for the iris, out of
+            // reach after the repositions, out of view at the last look: which, depends on
+            // how the flight went), never harvested.
+            let reason = f.companion.split_once(": ").map(|(_, w)| w);
             assert!(
-                f.companion.contains("too long for the iris") || f.companion.starts_with("left: "),
+                (f.companion.starts_with("skipped: ") || f.companion.starts_with("left: "))
+                    && reason.is_some_and(|w| !w.is_empty()),
                 "fruit {}: {}",
                 f.id,
                 f.companion
