@@ -459,6 +459,13 @@ fn perceive_locates_fruit_closest_first_and_draws_an_overlay() {
         last = d;
         assert!(f["position_arm_m"].as_array().unwrap().len() == 3);
         assert!(f["euler_rad"].as_array().unwrap().len() == 3);
+        // The longest side of the box is one of its sides, and what the iris rule reads.
+        let size: Vec<f64> = serde_json::from_value(f["size_mm"].clone()).unwrap();
+        let longest = f["longest_mm"].as_f64().unwrap();
+        assert!(size.len() == 3 && size.iter().all(|s| *s > 0.0 && *s <= longest + 0.05));
+        assert!(size.iter().any(|s| (s - longest).abs() <= 0.05), "{f}");
+        assert!(f["partly_hidden"].is_boolean());
+        assert!(f["peduncle"].is_object(), "{f}");
         assert!(f["feasible"].is_boolean() && f["score"].as_f64().unwrap() > 0.25);
         assert!(f["mask_area_px"].as_u64().unwrap() > 0);
     }

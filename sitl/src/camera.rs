@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::orchard::{render, Scene};
+use crate::orchard::{render, Frame, Scene};
 
 /// The rendered frame in the protocol's type, stamped with its capture time.
 pub fn capture(
@@ -23,7 +23,11 @@ pub fn capture(
     seq: u32,
     stamp: Timestamp,
 ) -> RgbdFrame {
-    let f = render(scene, k, pose);
+    stamped(render(scene, k, pose), k, seq, stamp)
+}
+
+/// A rendered frame in the protocol's type, stamped with its capture time.
+pub fn stamped(f: Frame, k: &Intrinsics, seq: u32, stamp: Timestamp) -> RgbdFrame {
     RgbdFrame {
         intrinsics: *k,
         depth_scale_m: 0.001,

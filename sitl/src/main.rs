@@ -173,6 +173,10 @@ enum Command {
         /// the latest vehicle pose), to measure what it gives.
         #[arg(long)]
         no_compensation: bool,
+        /// Keep each trial's frame (`DIR/trial-NNN/`: colour, depth, intrinsics, truth, the
+        /// detection overlay), for `avoharvest perceive` to replay.
+        #[arg(long, value_name = "DIR")]
+        frames: Option<std::path::PathBuf>,
         /// Print the report as one JSON object.
         #[arg(long)]
         json: bool,
@@ -510,6 +514,7 @@ async fn main() -> Result<()> {
             fruits,
             hover,
             no_compensation,
+            frames,
             json,
         } => {
             if !(1..=100_000).contains(&trials) {
@@ -529,6 +534,7 @@ async fn main() -> Result<()> {
                 fruits,
                 planner: v.config.harvest.planner(),
                 sequence,
+                frames,
             };
             let t0 = std::time::Instant::now();
             let mut done = 0;

@@ -411,6 +411,10 @@ pub struct FruitTruth {
     pub bbox_px: [u32; 4],
     /// Visible pixels.
     pub visible_px: usize,
+    /// Length along its long axis, stem end to broad end (mm).
+    pub length_mm: f64,
+    /// Equatorial diameter (mm).
+    pub diameter_mm: f64,
 }
 
 /// A rendered RGB-D frame.
@@ -731,6 +735,8 @@ fn truth(
                 visible_fraction: n as f64 / unoccluded.max(1) as f64,
                 bbox_px: [x1, y1, x2 + 1, y2 + 1],
                 visible_px: n,
+                length_mm: (f.half_top + f.half_bottom) * 1000.0,
+                diameter_mm: f.radius * 2000.0,
             })
         })
         .collect()

@@ -115,6 +115,9 @@ pub fn run(config: Option<PathBuf>, a: &PerceiveArgs) -> Result<()> {
                     "position_cam_m": r3(&f.pose.center_m),
                     "position_arm_m": r3(&f.position_arm_m),
                     "euler_rad": f.pose.euler_rad,
+                    "size_mm": f.pose.extents_m.map(|e| (e * 1e4).round() / 10.0),
+                    "longest_mm": (f.longest_mm() * 10.0).round() / 10.0,
+                    "partly_hidden": f.partly_hidden(),
                     "feasible": f.feasible,
                     "peduncle": match &f.peduncle {
                         Ok(p) => json!({

@@ -51,9 +51,10 @@ impl Fruit {
     }
 
     /// Its largest size (mm): the longest side of its pose's box, its length when it is seen
-    /// whole (a hidden part makes it shorter). On rendered whole fruits it reads 1.4 mm short
-    /// of the true length with exact masks (median; never long), and with the detector's masks
-    /// 1.1 mm short, median, 4.6 mm long at the 95th percentile (`sitl/tests/perception.rs`).
+    /// whole (a hidden part makes it shorter). On rendered whole fruits it reads 1.9 mm short
+    /// of the true length with exact masks (median; 5.5 mm short at the 95th percentile, never
+    /// long), and with the detector's masks 2.3 mm short, median, 3.1 mm long at the 95th
+    /// percentile (`sitl/tests/perception.rs`).
     pub fn longest_mm(&self) -> f64 {
         self.pose.extents_m.iter().copied().fold(0.0, f64::max) * 1000.0
     }

@@ -26,6 +26,12 @@ pub struct PoseSettings {
     pub max_extent_m: f64,
     /// Empty bins tolerated inside a cluster (depth holes, noise).
     pub gap_bins: usize,
+    /// A bin holding fewer than this share of the peak bin's points counts as empty. The
+    /// slices of a fruit's visible surface hold about as many points each (on a sphere seen
+    /// from the front, equal depth slices have equal areas), while what a mask's edge spills
+    /// onto a branch or leaf behind is a thin tail that would otherwise join the cluster
+    /// across its sparse bins and stretch the fruit's box.
+    pub min_bin_share: f64,
     /// Fewest points for a pose.
     pub min_points: usize,
     /// Move the centroid back by the visible-surface bias (see the module docs).
@@ -39,6 +45,7 @@ impl Default for PoseSettings {
             bin_m: 0.005,
             max_extent_m: 0.12,
             gap_bins: 2,
+            min_bin_share: 0.02,
             min_points: 30,
             surface_correction: true,
         }
@@ -149,8 +156,8 @@ pub fn masked_points(
 }
 
 /// The paper's histogram filter: the densest distance-to-camera bin, grown to both sides
-/// while bins hold points (allowing `gap_bins` empty ones) and the extent stays below
-/// `max_extent_m`. Returns the kept points.
+/// while bins hold points (at least `min_bin_share` of the peak's, allowing `gap_bins` bins
+/// with fewer) and the extent stays below `max_extent_m`. Returns the kept points.
 pub fn histogram_filter(points: &[Point3<f64>], s: &PoseSettings) -> Vec<Point3<f64>> {
     if points.is_empty() {
         return Vec::new();
@@ -174,12 +181,13 @@ pub fn histogram_filter(points: &[Point3<f64>], s: &PoseSettings) -> Vec<Point3<
         .max_by_key(|&i| (smooth(i), std::cmp::Reverse(i)))
         .unwrap_or(0);
     let max_bins = (s.max_extent_m / s.bin_m).ceil() as usize;
+    let min_count = ((s.min_bin_share * hist[peak] as f64).ceil() as usize).max(1);
     let (mut a, mut b) = (peak, peak);
     loop {
         let grow = |from: usize, dir: isize| -> Option<usize> {
             (1..=s.gap_bins + 1).find_map(|k| {
                 let j = from as isize + dir * k as isize;
-                (j >= 0 && (j as usize) < n && hist[j as usize] > 0).then_some(j as usize)
+                (j >= 0 && (j as usize) < n && hist[j as usize] >= min_count).then_some(j as usize)
             })
         };
         let left = grow(a, -1).filter(|&j| b - j < max_bins);
@@ -529,6 +537,42 @@ mod tests {
             p.extents_m[1] > p.extents_m[0] && p.extents_m[1] > 0.08,
             "{:?}",
             p.extents_m
+        );
+    }
+
+    /// Points along the viewing axis at distances `from..to` mm, `n` of them evenly spaced.
+    fn slab(from: f64, to: f64, n: usize) -> Vec<Point3<f64>> {
+        (0..n)
+            .map(|i| Point3::new(0.0, 0.0, (from + (to - from) * i as f64 / n as f64) / 1e3))
+            .collect()
+    }
+
+    #[test]
+    fn a_sparse_tail_behind_the_fruit_does_not_join_it() {
+        // Seed 32's bench trial 19: a 73 mm fruit 350-385 mm away, 1 % of its mask's points
+        // spilled onto a branch behind, sparse out to 466 mm; the box came out 112 mm long.
+        let fruit = slab(350.0, 385.0, 7000);
+        let mut pts = fruit.clone();
+        pts.extend(slab(385.0, 466.0, 70));
+        let s = PoseSettings::default();
+        let kept = histogram_filter(&pts, &s);
+        let far = kept.iter().map(|p| p.z).fold(0.0, f64::max);
+        assert!(far < 0.390, "kept out to {:.0} mm", far * 1e3);
+        assert!(kept.len() >= fruit.len() - 10, "{} kept", kept.len());
+        // Without the share test every bin with a point joins, as before.
+        let all = PoseSettings {
+            min_bin_share: 0.0,
+            ..s
+        };
+        assert_eq!(histogram_filter(&pts, &all).len(), pts.len());
+    }
+
+    #[test]
+    fn a_far_fruit_with_few_points_per_bin_is_kept_whole() {
+        let pts = slab(1500.0, 1530.0, 120);
+        assert_eq!(
+            histogram_filter(&pts, &PoseSettings::default()).len(),
+            pts.len()
         );
     }
 

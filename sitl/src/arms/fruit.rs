@@ -196,6 +196,19 @@ impl HangingFruit {
         self.iris_clearance_mm(axis, &Vector3::zeros())
     }
 
+    /// The point of the peduncle `height_m` above the fruit's centre (NED, up = -z), or its
+    /// end nearest that height when the peduncle does not reach it.
+    pub fn peduncle_at_height(&self, height_m: f64) -> Point3<f64> {
+        let ab = self.attach_ned - self.stem_end_ned;
+        let want_z = self.center_ned.z - height_m;
+        let s = if ab.z.abs() < 1e-9 {
+            0.0
+        } else {
+            ((want_z - self.stem_end_ned.z) / ab.z).clamp(0.0, 1.0)
+        };
+        self.stem_end_ned + ab * s
+    }
+
     /// Nearest point of the peduncle to `p` (NED): distance (m) and distance from the stem
     /// end along the peduncle (m).
     pub fn peduncle_nearest(&self, p: &Point3<f64>) -> (f64, f64) {

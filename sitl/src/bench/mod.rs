@@ -7,16 +7,18 @@
 //! [`BenchReport`].
 //!
 //! Per trial: a seeded scene is placed so that one of its fruits (the one nearest the scene's own
-//! camera, least hidden by the canopy, among those no longer than the iris is sent for,
-//! `arms.fruit_max_mm`, as the mission's choice has it) hangs at a random point of the
+//! camera among those no longer than the iris is sent for, `arms.fruit_max_mm`, as the mission's
+//! choice has it; the next when that one will not show) hangs at a random point of the
 //! task-feasible set the camera sees, at least the planner's reposition depth inside it (where the
-//! mission's repositioning brings a fruit), where the point 100 mm above it (the fixer's grasp
-//! height on the stem) is in view too, and where the planner plans in full, with at least
+//! mission's repositioning brings a fruit), where its stem is in sight at the fixer's grasp height
+//! (100 mm above the fruit) and the 20 mm below it (in the picture and not behind a leaf or
+//! branch: [`world::stem_in_sight`]), and where the planner plans in full, with at least
 //! [`MIN_VISIBLE`] of the fruit in view: a human setting up the bench would do no less. The stem
 //! condition matters: seen, the fixer grasps it where perception found it (on the bench it held 19
 //! of 19 times); unseen, only by the paper's "100 mm straight up", which the orchard's tilted fruit
-//! and leaning stems defeat about two times in three. From the arms' working distance the camera,
-//! pitched 15° down, sees the grasp height only for the lower part of the task-feasible set.
+//! and leaning stems defeat about two times in three (the mission moves to see a stem, and skips a
+//! fruit whose stem it never sees). From the arms' working distance the camera, pitched 15° down,
+//! sees the grasp height only for the lower part of the task-feasible set.
 //!
 //! Then the companion's code does the rest, unchanged: the camera renders a frame from the
 //! vehicle's true pose, perception locates the fruit, the closest one the planner can harvest
@@ -25,6 +27,10 @@
 //! harvest sequence runs through the runner over LX-16A bytes to emulated servos on a
 //! pseudo-terminal. The physics ([`crate::arms`]) steps at every look of the runner from the
 //! servos' true positions and the vehicle's true pose, and says what happened.
+//!
+//! Each fruit passed over says why in the trial's result (measured too long, or the planner's
+//! refusal); the chosen fruit's stem search says why it found no stem. With
+//! [`BenchConfig::frames`] each trial's frame and detection overlay are kept for replay.
 //!
 //! A trial is a success when a fruit reaches the deposit. The cycle runs from the target
 //! chosen to the sequence's end (arms home). The staging error is the hand's staging point to
@@ -39,7 +45,7 @@ use avoharvest::harvest::guard::HoverGuard;
 use avoharvest::harvest::runner;
 use avoharvest::harvest::sequence::{self, Sequence, SequenceConfig};
 use avoharvest::model::frames::Mounting;
-use avoharvest::model::robot::ArmId;
+use avoharvest::model::robot::{ArmId, Joints};
 use avoharvest::perception::fruits::Fruit;
 use avoharvest::perception::pipeline::Pipeline;
 use avoharvest::plan::{Planner, PlannerConfig};
@@ -52,6 +58,7 @@ use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::arms::{HangingFruit, HarvestPhysics, Outcome};
@@ -59,11 +66,19 @@ use crate::camera::camera_in_scene;
 use crate::flight;
 use crate::orchard::{render, Scene};
 use crate::servos::{serve, ServoHandle, SyncedBus};
-use world::{place_tree, Around, Judge, Readout, Vehicle};
+use world::{place_tree, stem_in_sight, Around, Judge, Readout, Vehicle};
 
 /// Share of the placed fruit that must be in view for the bench to be set up.
 pub const MIN_VISIBLE: f64 = 0.6;
-/// Placements tried per trial before the bench gives up on a scene.
+/// Where the stem must be in sight for the bench to be set up: at the fixer's grasp height and
+/// this far below it (m), the stretch a stem line is fitted to (the stem search wants 20 mm of
+/// it at least).
+const STEM_SIGHT_BELOW_GRASP_M: [f64; 3] = [0.0, 0.01, 0.02];
+/// Scenes tried per trial before the bench gives up on it.
+const SCENES_PER_TRIAL: u64 = 5;
+/// Seed step between a trial's scenes: far above any trial count, so no two trials share one.
+const OTHER_SCENE_STRIDE: u64 = 1_000_003;
+/// Placements tried per fruit before the bench tries the next.
 const PLACEMENT_TRIES: usize = 60;
 /// Time given to the arms to reach their stowed pose from the servos' power-up centre (ms).
 const STOW_MS: u16 = 1000;
@@ -85,6 +100,8 @@ pub struct BenchConfig {
     pub planner: PlannerConfig,
     /// The sequence's settings (its `compensate` switches attitude and drift compensation).
     pub sequence: SequenceConfig,
+    /// Where to keep each trial's frame and detection overlay (`trial-NNN/`), if anywhere.
+    pub frames: Option<PathBuf>,
 }
 
 /// How one trial went.
@@ -103,6 +120,8 @@ pub struct TrialReport {
     pub target_arm_mm: Option<[f64; 3]>,
     /// Perception saw the chosen fruit's stem (else the fixer aimed by the paper's rule).
     pub peduncle_seen: bool,
+    /// Why the chosen fruit's stem was not seen, in the stem search's words.
+    pub stem_search: Option<String>,
     /// A fruit reached the deposit.
     pub harvested: bool,
     /// What happened, in words: the physics' verdict on the fruit the hand closed on, or why
@@ -367,15 +386,26 @@ pub fn run(
 impl Rig<'_> {
     /// Sets up trial `i` and runs it; the servo readout comes back for the next.
     fn trial(&mut self, i: usize, readout: Readout) -> Result<(TrialReport, Readout)> {
-        let scene_seed = self.cfg.seed.wrapping_mul(1000).wrapping_add(i as u64);
-        let scene = Scene::generate(scene_seed, self.cfg.fruits);
+        // A branch with no fruit to set up is swapped for another, as a person would: the
+        // next seeds in a series of their own (the first is the trial's as it always was).
+        let first_seed = self.cfg.seed.wrapping_mul(1000).wrapping_add(i as u64);
+        let mut placed = None;
+        for k in 0..SCENES_PER_TRIAL {
+            let seed = first_seed.wrapping_add(k * OTHER_SCENE_STRIDE);
+            let scene = Scene::generate(seed, self.cfg.fruits);
+            if let Some(tree) = self.place(&scene, seed) {
+                placed = Some((seed, scene, tree));
+                break;
+            }
+        }
         let mut report = TrialReport {
             trial: i,
-            scene_seed,
+            scene_seed: first_seed,
             located: 0,
             capture_pose_error: [0.0; 2],
             target_arm_mm: None,
             peduncle_seen: false,
+            stem_search: None,
             harvested: false,
             result: String::new(),
             sequence: None,
@@ -386,10 +416,14 @@ impl Rig<'_> {
             cycle_s: None,
             violations: Vec::new(),
         };
-        let Some(tree) = self.place(&scene, scene_seed)? else {
-            report.result = "bench not set up: no placement showed the fruit".into();
+        let Some((scene_seed, scene, tree)) = placed else {
+            report.result = format!(
+                "bench not set up: in {SCENES_PER_TRIAL} scenes no fruit the iris is sent for \
+                 showed with its stem"
+            );
             return Ok((report, readout));
         };
+        report.scene_seed = scene_seed;
         let fruits = scene
             .fruits
             .iter()
@@ -411,13 +445,18 @@ impl Rig<'_> {
         let capture = clock.now();
         let (truth, _) = self.vehicle.truth();
         let cam = camera_in_scene(&self.pipeline.camera, &self.mounting, &truth, &tree);
-        let frame = crate::camera::capture(
-            &scene,
-            &self.pipeline.camera.intrinsics,
-            &cam,
-            i as u32,
-            capture,
-        );
+        let k = &self.pipeline.camera.intrinsics;
+        let rendered = render(&scene, k, &cam);
+        // Kept as `render` writes it (with the truth) before stamping takes the frame over.
+        let kept = self
+            .cfg
+            .frames
+            .as_ref()
+            .map(|d| d.join(format!("trial-{i:03}")));
+        if let Some(dir) = &kept {
+            crate::frames::write_frame(dir, &rendered, k)?;
+        }
+        let frame = crate::camera::stamped(rendered, k, i as u32, capture);
         let est = self.vehicle.estimate_at(capture)?;
         // The stem hangs against gravity: searched along up at the capture's attitude.
         let up = self.planner.up_arm(&est.attitude);
@@ -427,27 +466,50 @@ impl Rig<'_> {
             (est.ned_m - truth.ned_m).norm() * 1000.0,
             est.attitude.angle_to(&truth.attitude).to_degrees(),
         ];
+        if let Some(dir) = &kept {
+            save_overlay(
+                &dir.join("overlay.png"),
+                &frame.color,
+                self.pipeline,
+                &perceived,
+            )?;
+        }
         let homes = self.v.robot.homes();
-        let fits = |f: &&Fruit| f.longest_mm() <= self.v.robot.fruit_max_mm;
-        let chosen = perceived.located.fruits.iter().filter(fits).find_map(|f| {
+        // Closest first, as the mission picks, but those seen whole before those partly out of
+        // sight (their centre is the less sure: see `Fruit::partly_hidden`); each fruit passed
+        // over says why.
+        let mut order: Vec<&Fruit> = perceived.located.fruits.iter().collect();
+        order.sort_by_key(|f| f.partly_hidden());
+        let mut passed = Vec::new();
+        let chosen = order.into_iter().find_map(|f| {
+            if f.longest_mm() > self.v.robot.fruit_max_mm {
+                passed.push(format!("{:.0} mm long", f.longest_mm()));
+                return None;
+            }
             let mm = f.position_arm_m * 1000.0;
             // The fixer grasps the stem where perception saw it, else by the fruit's shape.
             let ped = f.grasp_arm_m() * 1000.0;
-            self.planner
-                .plan_grasp(&mm, &ped, &est.attitude, homes)
-                .ok()
-                .map(|p| (f, ped / 1000.0, p))
+            match self.planner.plan_grasp(&mm, &ped, &est.attitude, homes) {
+                Ok(p) => Some((f, ped / 1000.0, p)),
+                Err(e) => {
+                    passed.push(format!("not feasible: {e}"));
+                    None
+                }
+            }
         });
         let Some((fruit, peduncle_arm_m, plan)) = chosen else {
             report.result = format!(
-                "no target: {} fruit located, none the planner can harvest that fits the iris",
-                report.located
+                "no target: {} fruit located, none the planner can harvest that fits the iris \
+                 ({})",
+                report.located,
+                passed.join("; ")
             );
             return Ok((report, judge.into_readout()));
         };
         let target_arm_m = fruit.position_arm_m;
         report.target_arm_mm = Some((target_arm_m * 1000.0).coords.into());
         report.peduncle_seen = fruit.peduncle_arm_m.is_some();
+        report.stem_search = fruit.peduncle.as_ref().err().map(ToString::to_string);
 
         let chosen_at = clock.now();
         let mut seq = Sequence::new(plan, self.cfg.sequence.clone(), chosen_at)?;
@@ -492,44 +554,72 @@ impl Rig<'_> {
         Ok((report, judge.into_readout()))
     }
 
-    /// Places the tree so the scene's fruit nearest its own camera (among those the iris is
-    /// sent for, if any is) hangs at a random place the planner plans in full and the camera
-    /// sees; `None` when no try showed it.
-    fn place(&self, scene: &Scene, seed: u64) -> Result<Option<nalgebra::Isometry3<f64>>> {
+    /// Places the tree so one of the scene's fruit the iris is sent for hangs at a random place
+    /// the planner plans in full and the camera sees, with its stem in sight; `None` when no
+    /// try showed one. The one nearest the scene's own camera is tried first, then the others
+    /// in that order: a person setting up the bench would take another fruit of the branch
+    /// when one would not show.
+    fn place(&self, scene: &Scene, seed: u64) -> Option<nalgebra::Isometry3<f64>> {
         let mut rng = StdRng::seed_from_u64(seed);
-        let nearest = |fits: bool| {
-            scene
-                .fruits
-                .iter()
-                .filter(|f| {
-                    !fits || (f.half_top + f.half_bottom) * 1000.0 <= self.v.robot.fruit_max_mm
-                })
-                .min_by(|a, b| a.center.z.total_cmp(&b.center.z))
-        };
-        let anchor = nearest(true)
-            .or_else(|| nearest(false))
-            .context("a scene without fruit")?
-            .id;
+        let mut anchors: Vec<&crate::orchard::Fruit> = scene
+            .fruits
+            .iter()
+            .filter(|f| (f.half_top + f.half_bottom) * 1000.0 <= self.v.robot.fruit_max_mm)
+            .collect();
+        anchors.sort_by(|a, b| a.center.z.total_cmp(&b.center.z));
         // Where the vehicle is now: the branch is set up in front of it, as a person would.
         let (here, _) = self.vehicle.truth();
         let homes = self.v.robot.homes();
+        for anchor in anchors.iter().map(|f| f.id) {
+            if let Some(tree) = self.place_fruit(scene, anchor, &here, homes, &mut rng) {
+                return Some(tree);
+            }
+        }
+        None
+    }
+
+    /// Up to [`PLACEMENT_TRIES`] random places for fruit `anchor`: the first the planner plans
+    /// in full where the camera sees the fruit and its stem.
+    fn place_fruit(
+        &self,
+        scene: &Scene,
+        anchor: usize,
+        here: &VehiclePose,
+        homes: [Joints; 2],
+        rng: &mut StdRng,
+    ) -> Option<nalgebra::Isometry3<f64>> {
+        let grasp_m = self.v.robot.peduncle_offset_mm / 1000.0;
         for _ in 0..PLACEMENT_TRIES {
             let p = self.targets[rng.random_range(0..self.targets.len())];
             if self.planner.plan(&p, &here.attitude, homes).is_err() {
                 continue;
             }
-            let tree = place_tree(scene, anchor, &p, &self.mounting, &here);
-            let cam = camera_in_scene(&self.pipeline.camera, &self.mounting, &here, &tree);
+            let tree = place_tree(scene, anchor, &p, &self.mounting, here);
+            let cam = camera_in_scene(&self.pipeline.camera, &self.mounting, here, &tree);
             let frame = render(scene, &self.pipeline.camera.intrinsics, &cam);
-            if frame
+            let shown = frame
                 .truth
                 .iter()
-                .any(|t| t.id == anchor && t.visible_fraction >= MIN_VISIBLE)
-            {
-                return Ok(Some(tree));
+                .any(|t| t.id == anchor && t.visible_fraction >= MIN_VISIBLE);
+            if !shown {
+                continue;
+            }
+            let fruit = HangingFruit::from_scene(&scene.fruits[anchor], &tree);
+            let stem_shown = STEM_SIGHT_BELOW_GRASP_M.iter().all(|below| {
+                stem_in_sight(
+                    &fruit,
+                    grasp_m - below,
+                    &tree,
+                    &cam,
+                    &self.pipeline.camera,
+                    &frame,
+                )
+            });
+            if stem_shown {
+                return Some(tree);
             }
         }
-        Ok(None)
+        None
     }
 
     /// The physics' verdict into the report.
@@ -571,4 +661,21 @@ impl Rig<'_> {
             })
             .collect();
     }
+}
+
+/// Writes `overlay.png` beside a kept trial frame: what perception made of it.
+fn save_overlay(
+    path: &Path,
+    color: &[u8],
+    pipeline: &Pipeline,
+    perceived: &avoharvest::perception::pipeline::Perceived,
+) -> Result<()> {
+    avoharvest::perception::overlay::draw(
+        color,
+        &pipeline.camera,
+        &perceived.instances,
+        &perceived.located.fruits,
+    )?
+    .save(path)
+    .with_context(|| format!("writing {}", path.display()))
 }

@@ -8,6 +8,7 @@ use avoharvest::harvest::aloft::{pose_and_velocity, Target};
 use avoharvest::harvest::guard::HoverGuard;
 use avoharvest::harvest::runner::Surroundings;
 use avoharvest::link::driver::LinkHandle;
+use avoharvest::model::camera::Camera;
 use avoharvest::model::frames::Mounting;
 use avoharvest::model::robot::{ArmId, Joints};
 use avoharvest::plan::{BimanualPlan, Correction, Planner};
@@ -16,9 +17,11 @@ use avoharvest::time::{Clock, SharedClock, SimClock, Timestamp};
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use std::time::Duration;
 
-use crate::arms::{tree_to_ned, ArmsState, HarvestPhysics, StepInput, ToolStops, HELD_CLOSURE};
+use crate::arms::{
+    tree_to_ned, ArmsState, HangingFruit, HarvestPhysics, StepInput, ToolStops, HELD_CLOSURE,
+};
 use crate::autopilot::AutopilotHandle;
-use crate::orchard::Scene;
+use crate::orchard::{Frame, Scene, PEDUNCLE_RADIUS_M};
 use crate::servos::{Obstacle, ServoHandle};
 
 /// How often the runner looks at the sequence, and the physics is stepped (s).
@@ -125,6 +128,50 @@ pub fn place_tree(
     let rot = tree_to_ned(Vector3::zeros(), heading);
     let origin = target.coords - rot * scene.fruits[anchor].center.coords;
     tree_to_ned(origin, heading)
+}
+
+/// Nearer than the stem's front by more than this (mm), a pixel's depth is something in front
+/// of it: a leaf or a branch.
+const IN_FRONT_OF_STEM_MM: f64 = 15.0;
+
+/// Whether the camera (optical frame -> scene: `cam`) sees `fruit`'s peduncle at `height_m`
+/// above the fruit's centre (the fixer's grasp height) in `frame`: in the picture and not
+/// behind anything nearer. The tree stands at `tree` (scene -> NED).
+pub fn stem_in_sight(
+    fruit: &HangingFruit,
+    height_m: f64,
+    tree: &Isometry3<f64>,
+    cam: &Isometry3<f64>,
+    camera: &Camera,
+    frame: &Frame,
+) -> bool {
+    stem_pixel(fruit, height_m, tree, cam, camera, frame).is_some_and(|(i, front_mm)| {
+        let d = frame.depth_mm[i];
+        d > 0 && f64::from(d) >= front_mm - IN_FRONT_OF_STEM_MM
+    })
+}
+
+/// The pixel (index into `frame`) where the peduncle at `height_m` above `fruit`'s centre
+/// projects, and the depth of the stem's front there (mm); `None` outside the picture.
+fn stem_pixel(
+    fruit: &HangingFruit,
+    height_m: f64,
+    tree: &Isometry3<f64>,
+    cam: &Isometry3<f64>,
+    camera: &Camera,
+    frame: &Frame,
+) -> Option<(usize, f64)> {
+    let p_scene = tree.inverse_transform_point(&fruit.peduncle_at_height(height_m));
+    let p = cam.inverse_transform_point(&p_scene);
+    let (u, v) = camera.project(&p)?;
+    let inside =
+        (0.0..f64::from(frame.width)).contains(&u) && (0.0..f64::from(frame.height)).contains(&v);
+    inside.then(|| {
+        (
+            v as usize * frame.width as usize + u as usize,
+            (p.z - PEDUNCLE_RADIUS_M) * 1000.0,
+        )
+    })
 }
 
 /// The emulated servos as the physics sees them: exact joint angles (not rounded to units),
@@ -338,5 +385,67 @@ impl Surroundings for Around<'_> {
         if let Err(e) = self.judge.step(now, self.vehicle) {
             self.error.get_or_insert(format!("{e:#}"));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::orchard::{camera_pose, render};
+    use avoharvest::config::Config;
+
+    #[test]
+    fn the_peduncle_at_a_height_lies_on_the_stem_and_stops_at_its_ends() {
+        let fruit = HangingFruit {
+            id: 0,
+            center_ned: Point3::new(0.0, 0.0, -3.0),
+            rot_ned: nalgebra::Rotation3::identity(),
+            radius_m: 0.03,
+            half_top_m: 0.04,
+            half_bottom_m: 0.05,
+            stem_end_ned: Point3::new(0.0, 0.0, -3.04),
+            attach_ned: Point3::new(0.03, 0.0, -3.16),
+        };
+        let at = |h: f64| fruit.peduncle_at_height(h);
+        assert!((at(0.1) - Point3::new(0.015, 0.0, -3.1)).norm() < 1e-12);
+        assert_eq!(at(0.5), fruit.attach_ned);
+        assert_eq!(at(0.0), fruit.stem_end_ned);
+    }
+
+    #[test]
+    fn a_stem_in_sight_is_hidden_by_a_leaf_put_in_front_and_unseen_from_behind() {
+        let cfg = Config::builtin().unwrap();
+        let camera = Camera::new(&cfg.camera);
+        let tree = tree_to_ned(Vector3::new(1.0, 2.0, -3.0), 0.4);
+        let cam = camera_pose([0.0; 3], [0.0; 3]);
+        let (mut seen, mut hidden) = (0, 0);
+        for seed in 100..110u64 {
+            let scene = Scene::generate(seed, 6);
+            let frame = render(&scene, &camera.intrinsics, &cam);
+            for f in &scene.fruits {
+                let fruit = HangingFruit::from_scene(f, &tree);
+                if !stem_in_sight(&fruit, 0.1, &tree, &cam, &camera, &frame) {
+                    hidden += 1;
+                    continue;
+                }
+                seen += 1;
+                let (i, front_mm) = stem_pixel(&fruit, 0.1, &tree, &cam, &camera, &frame).unwrap();
+                // What the camera sees there is the stem (no deeper than its back, 8 mm behind
+                // its front, give or take the pixel it rounds to), not what lies behind it.
+                let d = f64::from(frame.depth_mm[i]);
+                assert!(
+                    (front_mm - IN_FRONT_OF_STEM_MM..front_mm + 12.0).contains(&d),
+                    "depth {d} mm, stem front {front_mm:.0} mm"
+                );
+                let mut leafed = frame.clone();
+                leafed.depth_mm[i] = (front_mm - 40.0) as u16;
+                assert!(!stem_in_sight(&fruit, 0.1, &tree, &cam, &camera, &leafed));
+                let behind =
+                    cam * UnitQuaternion::from_euler_angles(0.0, std::f64::consts::PI, 0.0);
+                assert!(!stem_in_sight(&fruit, 0.1, &tree, &behind, &camera, &frame));
+            }
+        }
+        eprintln!("{seen} stems in sight, {hidden} not");
+        assert!(seen >= 10 && hidden >= 5, "{seen} in sight, {hidden} not");
     }
 }

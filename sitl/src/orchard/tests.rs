@@ -14,10 +14,34 @@ pub(crate) fn k() -> Intrinsics {
     }
 }
 
+/// The truth's fields the pinned hashes were taken with (the fruit's size came later and is
+/// the scene's, not the renderer's).
+#[derive(serde::Serialize)]
+struct PinnedTruth {
+    id: usize,
+    center_cam_m: [f64; 3],
+    euler_rad: [f64; 3],
+    visible_fraction: f64,
+    bbox_px: [u32; 4],
+    visible_px: usize,
+}
+
 /// FNV-1a over a frame's colour, depth, fruit tags and truth: a fingerprint of what the
 /// renderer makes, to pin the classic look byte for byte.
 pub(crate) fn frame_hash(f: &Frame) -> u64 {
-    let truth = serde_json::to_string(&f.truth).unwrap();
+    let pinned: Vec<PinnedTruth> = f
+        .truth
+        .iter()
+        .map(|t| PinnedTruth {
+            id: t.id,
+            center_cam_m: t.center_cam_m,
+            euler_rad: t.euler_rad,
+            visible_fraction: t.visible_fraction,
+            bbox_px: t.bbox_px,
+            visible_px: t.visible_px,
+        })
+        .collect();
+    let truth = serde_json::to_string(&pinned).unwrap();
     let depth = f.depth_mm.iter().flat_map(|d| d.to_le_bytes());
     let ids = f.fruit_id.iter().flat_map(|d| d.to_le_bytes());
     f.color

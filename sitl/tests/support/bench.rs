@@ -21,6 +21,7 @@ pub fn setup(seed: u64, trials: usize) -> (Validated, Pipeline, BenchConfig) {
         fruits: 4,
         planner: v.config.harvest.planner(),
         sequence: v.config.harvest.sequence(),
+        frames: None,
     };
     (v, pipeline, cfg)
 }
