@@ -147,6 +147,10 @@ harvest:
     # task-feasible set, and suggest a vehicle move of at most max_step_m (m) towards it.
     reposition_radius_mm: 600
     reposition_depth_mm: 40
+    # Then moved, where it can be, this far inside where the full plan holds along each axis:
+    # the hover wanders a few cm about its hold point (the map's depth does not see where an
+    # approach pose runs out).
+    hover_margin_mm: 20
     max_step_m: 1.0
     pauses:                     # s, nominal tool times: the cycle-time estimate only
       fixer_close_s: 0.3        # the jaw closes on the peduncle

@@ -463,6 +463,48 @@ fn a_fruit_whose_stem_is_out_of_view_is_brought_where_the_camera_sees_both() {
 }
 
 #[test]
+fn a_fruit_at_the_near_edge_of_reach_is_moved_inside_by_the_hover_margin() {
+    // The hovering bench's fruit came to this edge: 10 mm nearer the arms the gripper has no
+    // approach pose left short of the fruit, so any drift towards the tree refused the move in.
+    let p = planner();
+    let plans = |f: &Point3<f64>| p.plan(f, &level(), home()).is_ok();
+    let edge = Point3::new(367.0, 0.0, 131.0);
+    assert!(plans(&edge));
+    assert!(!plans(&(edge - Vector3::new(10.0, 0.0, 0.0))));
+    let ped = p.peduncle_rule(&edge, &level());
+    let c = p.centre(&edge, &ped, &level(), home(), |_| true);
+    let m = p.config().hover_margin_mm;
+    assert!(plans(&c), "{c:?}");
+    // The margin towards the arms is there now, and no side that had it lost it.
+    assert!(plans(&(c - Vector3::new(m, 0.0, 0.0))), "{c:?}");
+    for axis in 0..3 {
+        for sign in [-1.0, 1.0] {
+            let e = Vector3::ith(axis, sign * m);
+            if plans(&(edge + e)) {
+                assert!(plans(&(c + e)), "centred at {c:?}, {:?} fails", c + e);
+            }
+        }
+    }
+    // Where `keep` refuses every other place, or no margin is wanted, it stays.
+    assert_eq!(
+        p.centre(&edge, &ped, &level(), home(), |f| *f == edge),
+        edge
+    );
+    let w = world();
+    let none = Planner::new(
+        &w.robot,
+        &w.map,
+        &w.mounting,
+        PlannerConfig {
+            hover_margin_mm: 0.0,
+            ..PlannerConfig::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(none.centre(&edge, &ped, &level(), home(), |_| true), edge);
+}
+
+#[test]
 fn a_long_displacement_is_bounded_to_the_max_step() {
     let cfg = PlannerConfig {
         max_step_m: 0.1,

@@ -17,6 +17,9 @@ async fn hovering_on_the_mock_autopilot_the_bench_runs_safely_and_lands() {
     assert_eq!(r.trials, 2);
     assert_safe(&r);
     for t in &r.per_trial {
+        // Set up deep in the task-feasible set from the hold point and planned from there, a
+        // fruit is chosen however a gust had pushed the vehicle when the frame was taken.
+        assert!(t.target_arm_mm.is_some(), "{t:#?}");
         // The companion's estimate of the pose at each frame is the mock's truth to within
         // a few millimetres and a fraction of a degree (telemetry at 20-50 Hz, interpolated).
         assert!(

@@ -66,6 +66,8 @@ pub struct PlannerSettings {
     pub reposition_radius_mm: f64,
     /// Depth into the task-feasible set wanted for that place (mm).
     pub reposition_depth_mm: f64,
+    /// That place then moved this far inside where the full plan holds, where it can be (mm).
+    pub hover_margin_mm: f64,
     /// Longest displacement suggested at once (m).
     pub max_step_m: f64,
     /// Nominal tool times, for the cycle-time estimate.
@@ -147,6 +149,7 @@ impl From<&HarvestConfig> for PlannerConfig {
             },
             reposition_radius_mm: p.reposition_radius_mm,
             reposition_depth_mm: p.reposition_depth_mm,
+            hover_margin_mm: p.hover_margin_mm,
             max_step_m: p.max_step_m,
         }
     }
@@ -261,6 +264,7 @@ impl PlannerSettings {
             ("travel_weight", self.travel_weight),
             ("horizontal_weight", self.horizontal_weight),
             ("reposition_depth_mm", self.reposition_depth_mm),
+            ("hover_margin_mm", self.hover_margin_mm),
         ] {
             v.non_negative(&k(name), x);
         }
@@ -530,6 +534,11 @@ mod tests {
                 "path_clearance_mm: 1.0",
                 "path_clearance_mm: -1",
                 "harvest.planner.path_clearance_mm",
+            ),
+            (
+                "hover_margin_mm: 20",
+                "hover_margin_mm: -5",
+                "harvest.planner.hover_margin_mm",
             ),
         ] {
             assert_eq!(invalid_keys(from, to), vec![key], "{to}");

@@ -11,6 +11,7 @@
 //!   and runs each mission on a thread of its own.
 //! - [`runner`]: one mission: take off or take over, transit, look, choose, reposition,
 //!   harvest, skip, the end action.
+//! - `tracks`: each look's sightings matched to the fruit seen before at the station.
 //! - [`frames`]: fresh camera frames, read on demand from the camera's stream.
 //! - [`reposition`]: flying to a point or by a bounded step (`AVO_STEP_MAX`), then waiting
 //!   until settled (`AVO_SETTLE_TOL`, `AVO_SETTLE_SPD`, `AVO_SETTLE_T`); the arms are stowed
@@ -21,3 +22,4 @@ pub mod file;
 pub mod frames;
 pub mod reposition;
 pub mod runner;
+mod tracks;

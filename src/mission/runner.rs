@@ -9,21 +9,25 @@
 //! Phases: take off when landed (or take over when already flying in GUIDED/OFFBOARD); per
 //! station transit (arms stowed), then look, choose, harvest, look again. A look takes the
 //! first frame captured after it asked, pairs it with the vehicle pose at its capture,
-//! perceives and fixes every fruit in local NED, matched to the fruits already seen there.
-//! The closest one the planner can harvest from here is harvested; when none can be, the
-//! vehicle moves (arms stowed) by the planner's suggested displacement for the closest one,
-//! bounded by the mission's and the operator's step limits, settles and looks again. A fruit
-//! whose stem no look has seen is first brought, once, where the camera sees its stem too
-//! ([`crate::plan::Planner::stem_view`]), and so is one that must be moved anyway. A fruit is
-//! skipped, with the reason, when it stays out of reach after `max_repositions` moves, when
-//! moving cannot help, when its stem stays unseen (`require_seen_stem`), or after
+//! perceives and fixes every fruit in local NED, matched to the fruits already seen there
+//! (`tracks`). The choice is planned from where the vehicle holds (its hold point, level), not
+//! from the pose a gust had pushed it to at the capture: the closest fruit the planner can
+//! harvest from there is harvested; when none can be, the hold point moves (arms stowed) by
+//! the planner's suggested displacement for the closest one, bounded by the mission's and
+//! the operator's step limits, and the vehicle settles and looks again. A fruit whose stem no
+//! look has seen is first brought, once, where the camera sees its stem too
+//! ([`crate::plan::Planner::stem_view`]), and so is one that must be moved anyway; one in
+//! reach at an edge of the arms' reach is first moved inside by the hover margin, once
+//! ([`crate::plan::Planner::centre`]): a gust towards that edge would refuse the move in. A
+//! fruit is skipped, with the reason, when it stays out of reach after `max_repositions`
+//! moves, when moving cannot help, when its stem stays unseen (`require_seen_stem`), or after
 //! `max_attempts` failed harvests. A harvest the sequence completed counts once the next look
-//! no longer sees the fruit on the tree. Budgets (fruits
-//! per station and mission, the operator's maximum, time, battery reserve) end a station or
-//! the mission; the mission's end action follows. A stop of the link (operator abort, link
-//! loss, pilot takeover, low battery) ends it at once: the arms stow, nothing more is sent.
+//! no longer sees the fruit on the tree. Budgets (fruits per station and mission, the
+//! operator's maximum, time, battery reserve) end a station or the mission; the mission's end
+//! action follows. A stop of the link (operator abort, link loss, pilot takeover, low
+//! battery) ends it at once: the arms stow, nothing more is sent.
 
-use nalgebra::{Point3, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 use serde::Serialize;
 use std::time::Duration;
 
@@ -38,6 +42,7 @@ use crate::link::LinkHandle;
 use crate::mission::file::{EndAction, Mission, Station};
 use crate::mission::frames::Frames;
 use crate::mission::reposition::{bounded_step, fly_to, RepositionError};
+use crate::mission::tracks::{assign, Match, Sighting, Track};
 use crate::model::frames::Mounting;
 use crate::model::robot::Joints;
 use crate::perception::pipeline::Pipeline;
@@ -45,18 +50,9 @@ use crate::plan::Planner;
 use crate::servo::arms::ArmActuator;
 use crate::time::Timestamp;
 
-/// Two sightings closer than this are the same fruit (m): under half a fruit's length.
-pub const SAME_FRUIT_M: f64 = 0.05;
-/// A sighting of a fruit partly out of sight ([`crate::perception::fruits::Fruit::partly_hidden`])
-/// is the same fruit as one seen whole closer than this (m): a fruit cut by the picture's
-/// border had its centre pulled up to 45 mm towards the part in view (demo seeds 104, 108,
-/// 110, 114). Matched to a neighbour by mistake, it changes nothing: such a sighting never
-/// moves a fruit seen whole.
-pub const SAME_FRUIT_PARTIAL_M: f64 = 0.08;
-/// Two sightings of one look closer than this are one fruit the detector boxed twice (m): the
-/// detector's overlapping boxes of one fruit put their centres within a few millimetres,
-/// two fruit side by side are 4 cm or more apart centre to centre.
-pub const SAME_LOOK_TWICE_M: f64 = 0.025;
+/// A fruit in reach is moved inside first when the hover margin would move it this far (mm):
+/// one step of [`crate::plan::Planner::centre`] at the default margin.
+const CENTRE_MIN_MM: f64 = 10.0;
 /// Looks per station before the runner moves on (a detector that keeps finding new fruit
 /// must not hold the vehicle at one tree for ever).
 pub const MAX_LOOKS: u32 = 40;
@@ -157,6 +153,9 @@ pub struct FruitRecord {
     pub stem_seen: bool,
     /// The vehicle moved to bring its stem into the camera's view (once at most).
     pub stem_look: bool,
+    /// The vehicle moved to bring it, in reach at an edge, inside the arms' reach by the
+    /// hover margin (once at most).
+    pub centred: bool,
     /// Reposition moves made towards it (the stem look not counted).
     pub repositions: u32,
     /// Harvest attempts.
@@ -237,143 +236,6 @@ enum Stop {
     Failed(String),
     /// A mission budget (time, battery reserve) is spent: the end action follows.
     Budget(String),
-}
-
-/// A fruit at the current station.
-struct Track {
-    rec: usize,
-    ned: Point3<f64>,
-    peduncle_ned: Point3<f64>,
-    /// `peduncle_ned` is where a look saw the stem (not the 100 mm rule).
-    stem_seen: bool,
-    /// The vehicle has moved once to bring the stem into view.
-    stem_looked: bool,
-    /// Seen in the latest look.
-    in_view: bool,
-    /// Seen whole once (nothing of it out of sight): its estimate is from such a look.
-    whole_seen: bool,
-    /// Its largest size as the latest look measured it (mm): the fruit's length, when it is
-    /// seen whole.
-    size_mm: f64,
-    /// The sequence completed; the next look tells whether it is gone.
-    believed_harvested: bool,
-    done: bool,
-}
-
-/// One fruit as a look saw it (local NED, m).
-struct Sighting {
-    ned: Point3<f64>,
-    /// The fixer's grasp point: on the stem when `stem_seen`, else from the fruit's shape.
-    peduncle_ned: Point3<f64>,
-    stem_seen: bool,
-    /// Partly out of sight ([`crate::perception::fruits::Fruit::partly_hidden`]).
-    partial: bool,
-    size_mm: f64,
-}
-
-impl Track {
-    /// A fruit first seen as `s`, its record at `rec`.
-    fn new(rec: usize, s: &Sighting) -> Self {
-        Self {
-            rec,
-            ned: s.ned,
-            peduncle_ned: s.peduncle_ned,
-            stem_seen: s.stem_seen,
-            stem_looked: false,
-            in_view: true,
-            whole_seen: !s.partial,
-            size_mm: s.size_mm,
-            believed_harvested: false,
-            done: false,
-        }
-    }
-
-    /// Seen again as `s`: in view, and its estimate `s`'s unless `s` is partly out of sight
-    /// and the fruit was seen whole before; the whole view's estimate stands. On the demo's
-    /// frames (seeds 101-120, 1216 sightings) a fruit's centre was 15 mm from the truth
-    /// (median) cut by the picture's border, 10 mm partly hidden by something nearer, 3.4 mm
-    /// seen whole. Whether the estimate changed.
-    fn sighted(&mut self, s: &Sighting) -> bool {
-        self.in_view = true;
-        if s.partial && self.whole_seen {
-            return false;
-        }
-        // A stem seen once is kept: from close in, where the arms reach the fruit, the
-        // camera's field often ends below the stem, and the rule's point is worse than the
-        // stem seen from farther away (README, Peduncle). It moves with the fruit's own
-        // estimate.
-        if s.stem_seen || !self.stem_seen {
-            self.peduncle_ned = s.peduncle_ned;
-        } else {
-            self.peduncle_ned += s.ned - self.ned;
-        }
-        self.stem_seen |= s.stem_seen;
-        self.ned = s.ned;
-        self.whole_seen |= !s.partial;
-        self.size_mm = s.size_mm;
-        true
-    }
-}
-
-/// How near track `t` a sighting `s` must be to be that fruit: [`SAME_FRUIT_M`], or, for a
-/// sighting of a fruit partly out of sight, [`SAME_FRUIT_PARTIAL_M`] of one seen whole. Not
-/// of one just harvested: a fruit seen there would count as still on the tree, and a
-/// neighbour's partial sighting must not.
-fn reach(t: &Track, s: &Sighting) -> f64 {
-    if s.partial && t.whole_seen && !t.believed_harvested {
-        SAME_FRUIT_PARTIAL_M
-    } else {
-        SAME_FRUIT_M
-    }
-}
-
-/// What a sighting of a look is to the fruits already seen.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Match {
-    /// That track's fruit.
-    Track(usize),
-    /// A fruit not seen before.
-    New,
-    /// The same fruit as another sighting of the look (the detector's boxes overlapped).
-    Twice,
-}
-
-/// Each sighting of one look against `tracks`: pairs in reach ([`reach`]) are taken nearest
-/// first, each track and each sighting once, since one look cannot see one fruit twice: a
-/// neighbour 4-5 cm away (clusters put fruit that close) is not taken for the fruit beside
-/// it, nor the fruit's estimate moved onto it. A sighting left over is a new fruit, unless it
-/// lies within [`SAME_LOOK_TWICE_M`] of a sighting given to a track or of a new one before it
-/// (in the look's order, closest to the camera first).
-fn assign(tracks: &[Track], seen: &[Sighting]) -> Vec<Match> {
-    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-    for (i, s) in seen.iter().enumerate() {
-        for (k, t) in tracks.iter().enumerate() {
-            let d = (t.ned - s.ned).norm();
-            if d < reach(t, s) {
-                pairs.push((d, i, k));
-            }
-        }
-    }
-    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut out: Vec<Option<Match>> = vec![None; seen.len()];
-    let mut taken = vec![false; tracks.len()];
-    for (_, i, k) in pairs {
-        if out[i].is_none() && !taken[k] {
-            out[i] = Some(Match::Track(k));
-            taken[k] = true;
-        }
-    }
-    for i in 0..seen.len() {
-        if out[i].is_some() {
-            continue;
-        }
-        let twice = (0..seen.len()).any(|j| {
-            matches!(out[j], Some(Match::Track(_) | Match::New))
-                && (seen[j].ned - seen[i].ned).norm() < SAME_LOOK_TWICE_M
-        });
-        out[i] = Some(if twice { Match::Twice } else { Match::New });
-    }
-    out.into_iter().flatten().collect()
 }
 
 /// Runs `mission` with `crew`; `max_fruits` is the operator's limit (0 = none). `note` gets
@@ -575,6 +437,15 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         Ok(())
     }
 
+    /// The pose the vehicle holds: its hold point, level, at its heading (the wind tilts and
+    /// pushes it about that pose).
+    fn held(&self) -> VehiclePose {
+        VehiclePose {
+            attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, self.heading),
+            ned_m: self.hold_ned,
+        }
+    }
+
     fn yaw_now(&self) -> f64 {
         let link = self.crew.link;
         link.pose_at(link.now())
@@ -717,19 +588,23 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             }
             looks += 1;
             self.enter("look", Some(i));
-            let pose = match self.look(i, &mut tracks, &mut harvested_here) {
-                Ok(p) => p,
-                Err(s) => break Err(s),
-            };
+            if let Err(s) = self.look(i, &mut tracks, &mut harvested_here) {
+                break Err(s);
+            }
             // After the look: it confirms (or not) the last harvest before the budget counts it.
             if harvested_here >= station_cap || self.mission_fruits_left() == 0 {
                 ended = "the fruit budget was reached first".into();
                 self.say(format!("station {}: fruit budget reached", i + 1));
                 break Ok(());
             }
-            match self.next_step(&mut tracks, &pose, &st.hover_ned_m()) {
+            // Planned from where the vehicle holds, not from the pose a gust had pushed it to
+            // when the frame was taken: a reposition is a move of the hold point, and a fruit
+            // the arms reach only from a gust's far side would be refused once the vehicle
+            // comes back.
+            let held = self.held();
+            match self.next_step(&mut tracks, &held, &st.hover_ned_m()) {
                 Some(step) => {
-                    if let Err(s) = self.carry_out(i, step, &mut tracks, &pose, &mut harvested_here)
+                    if let Err(s) = self.carry_out(i, step, &mut tracks, &held, &mut harvested_here)
                     {
                         break Err(s);
                     }
@@ -760,7 +635,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         station: usize,
         tracks: &mut Vec<Track>,
         harvested_here: &mut u32,
-    ) -> Result<VehiclePose, Stop> {
+    ) -> Result<(), Stop> {
         let link = self.crew.link;
         let asked = link.now();
         // A late or broken frame is tried again (the stream reconnects) before the mission
@@ -848,6 +723,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                         seen_s,
                         stem_seen: seen.stem_seen,
                         stem_look: false,
+                        centred: false,
                         repositions: 0,
                         attempts: Vec::new(),
                         outcome: FruitOutcome::Left(String::new()),
@@ -892,7 +768,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             },
             perceived.timing.total
         ));
-        Ok(pose)
+        Ok(())
     }
 
     /// Skips fruit `t` for good: its record says `why`, the ground station hears `short`.
@@ -904,12 +780,13 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         self.say(format!("fruit {id} skipped: {short}"));
     }
 
-    /// What to do next at the station: harvest the closest fruit the planner can reach, or
-    /// move towards the closest one; `None` when nothing is left.
+    /// What to do next at the station, planned at the vehicle's `held` pose: harvest the
+    /// closest fruit the planner can reach, or move towards the closest one; `None` when
+    /// nothing is left.
     fn next_step(
         &mut self,
         tracks: &mut [Track],
-        pose: &VehiclePose,
+        held: &VehiclePose,
         look_point: &Vector3<f64>,
     ) -> Option<StepChoice> {
         let mount = self.crew.mounting;
@@ -918,7 +795,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             .filter(|&k| tracks[k].in_view && !tracks[k].done)
             .collect();
         order.sort_by(|&a, &b| {
-            let d = |k: usize| mount.to_arm(pose, &tracks[k].ned).coords.norm();
+            let d = |k: usize| mount.to_arm(held, &tracks[k].ned).coords.norm();
             d(a).total_cmp(&d(b))
         });
         let camera = &self.crew.pipeline.camera;
@@ -940,14 +817,14 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                 );
                 continue;
             }
-            let fruit_mm = mount.to_arm(pose, &tracks[k].ned) * 1000.0;
-            let ped_mm = mount.to_arm(pose, &tracks[k].peduncle_ned) * 1000.0;
+            let fruit_mm = mount.to_arm(held, &tracks[k].ned) * 1000.0;
+            let ped_mm = mount.to_arm(held, &tracks[k].peduncle_ned) * 1000.0;
             let unseen = !tracks[k].stem_seen;
             // Brought where its stem is in view, the stem can be seen (on 78 % of fruit,
             // README Peduncle): the fruit's shape alone misses the jaw about half the time.
             let see_stem =
-                || planner.stem_view(&fruit_mm, &ped_mm, &pose.attitude, self.crew.homes, camera);
-            match planner.plan_grasp(&fruit_mm, &ped_mm, &pose.attitude, self.crew.homes) {
+                || planner.stem_view(&fruit_mm, &ped_mm, &held.attitude, self.crew.homes, camera);
+            match planner.plan_grasp(&fruit_mm, &ped_mm, &held.attitude, self.crew.homes) {
                 Ok(plan) => {
                     // Once at most: from there the stem may still not be found.
                     if unseen && !tracks[k].stem_looked {
@@ -968,6 +845,26 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                         );
                         self.skip(&mut tracks[k], full, why);
                         continue;
+                    }
+                    // Once: at an edge of the arms' reach, moved inside by the hover margin
+                    // first, or a gust towards that edge refuses the move in.
+                    if !tracks[k].centred {
+                        tracks[k].centred = true;
+                        let stem = ped_mm - fruit_mm;
+                        let to = planner.centre(
+                            &fruit_mm,
+                            &ped_mm,
+                            &held.attitude,
+                            self.crew.homes,
+                            |c| {
+                                camera.sees_arm_point(&(c / 1000.0))
+                                    && camera.sees_arm_point(&((c + stem) / 1000.0))
+                            },
+                        );
+                        if (to - fruit_mm).norm() >= CENTRE_MIN_MM {
+                            let body = planner.placement(&fruit_mm, to).body_m;
+                            return Some(StepChoice::Centre(k, body));
+                        }
                     }
                     return Some(StepChoice::Harvest(k, Box::new(plan)));
                 }
@@ -1010,35 +907,45 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         station: usize,
         step: StepChoice,
         tracks: &mut [Track],
-        pose: &VehiclePose,
+        held: &VehiclePose,
         harvested_here: &mut u32,
     ) -> Result<(), Stop> {
         match step {
-            StepChoice::Reposition(k, body) | StepChoice::SeeStem(k, body) => {
+            StepChoice::Reposition(k, body)
+            | StepChoice::SeeStem(k, body)
+            | StepChoice::Centre(k, body) => {
                 self.enter("reposition", Some(station));
                 let rec = &mut self.report.fruits[tracks[k].rec];
-                let (why, what) = if matches!(step, StepChoice::SeeStem(..)) {
-                    rec.stem_look = true;
-                    (
-                        format!("fruit {} stem out of view", rec.id),
-                        "to see it".to_string(),
-                    )
-                } else {
-                    rec.repositions += 1;
-                    (
-                        format!("fruit {} out of reach", rec.id),
-                        format!("move {}", rec.repositions),
-                    )
+                let (why, what) = match step {
+                    StepChoice::SeeStem(..) => {
+                        rec.stem_look = true;
+                        (
+                            format!("fruit {} stem out of view", rec.id),
+                            "to see it".to_string(),
+                        )
+                    }
+                    StepChoice::Centre(..) => {
+                        rec.centred = true;
+                        (
+                            format!("fruit {} at the edge of reach", rec.id),
+                            "to centre it".to_string(),
+                        )
+                    }
+                    _ => {
+                        rec.repositions += 1;
+                        (
+                            format!("fruit {} out of reach", rec.id),
+                            format!("move {}", rec.repositions),
+                        )
+                    }
                 };
-                // Heading only: the body's tilt is the wind's, not a direction to fly.
-                let yaw =
-                    UnitQuaternion::from_euler_angles(0.0, 0.0, pose.attitude.euler_angles().2);
+                // `held` is level: the move is along its heading's axes, from its hold point.
                 let limit = self
                     .mission
                     .limits
                     .max_step_m
                     .min(self.crew.link.param("AVO_STEP_MAX"));
-                let step = bounded_step(yaw * body, limit);
+                let step = bounded_step(held.attitude * body, limit);
                 let mut target = self.hold_ned + step;
                 // Never below the mission's floor.
                 target.z = target.z.min(-self.mission.limits.min_altitude_m);
@@ -1222,120 +1129,9 @@ enum StepChoice {
     /// Move by this displacement (body frame, m) to where track `k`'s stem is in view, its
     /// fruit still in reach.
     SeeStem(usize, Vector3<f64>),
+    /// Move by this displacement (body frame, m) that brings track `k`'s fruit, in reach at
+    /// an edge, inside by the hover margin ([`crate::plan::Planner::centre`]).
+    Centre(usize, Vector3<f64>),
     /// Back to the station's look point, where every fruit there was first seen.
     Return,
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn sighting(x_mm: f64, partial: bool, stem_seen: bool) -> Sighting {
-        let ned = Point3::new(x_mm / 1000.0, 0.0, -2.0);
-        Sighting {
-            ned,
-            peduncle_ned: ned - Vector3::new(0.0, 0.0, 0.1),
-            stem_seen,
-            partial,
-            size_mm: if partial { 60.0 } else { 90.0 },
-        }
-    }
-
-    /// Where each sighting went, one look at a time.
-    fn one(tracks: &[Track], s: Sighting) -> Match {
-        assign(tracks, &[s])[0]
-    }
-
-    #[test]
-    fn a_sighting_belongs_to_the_nearest_track_in_reach() {
-        let tracks = [
-            Track::new(0, &sighting(0.0, false, false)),
-            Track::new(1, &sighting(70.0, false, false)),
-        ];
-        // 40 mm from the first, 30 from the second: the nearer, not the first in the list.
-        assert_eq!(one(&tracks, sighting(40.0, false, false)), Match::Track(1));
-        assert_eq!(one(&tracks, sighting(-45.0, false, false)), Match::Track(0));
-        assert_eq!(one(&tracks, sighting(-55.0, false, false)), Match::New);
-    }
-
-    #[test]
-    fn a_partial_sighting_reaches_farther_to_a_fruit_seen_whole_and_not_just_harvested() {
-        let whole = [Track::new(0, &sighting(0.0, false, false))];
-        let partial_only = [Track::new(0, &sighting(0.0, true, false))];
-        assert_eq!(one(&whole, sighting(70.0, true, false)), Match::Track(0));
-        assert_eq!(one(&whole, sighting(70.0, false, false)), Match::New);
-        assert_eq!(one(&whole, sighting(85.0, true, false)), Match::New);
-        assert_eq!(one(&partial_only, sighting(70.0, true, false)), Match::New);
-        let mut harvested = whole;
-        harvested[0].believed_harvested = true;
-        assert_eq!(one(&harvested, sighting(70.0, true, false)), Match::New);
-        assert_eq!(
-            one(&harvested, sighting(45.0, true, false)),
-            Match::Track(0)
-        );
-    }
-
-    #[test]
-    fn one_look_gives_each_fruit_one_sighting_and_a_neighbour_its_own() {
-        let tracks = [Track::new(0, &sighting(0.0, false, false))];
-        // The fruit and, 44 mm beside it, a neighbour partly behind it: the nearer pair first,
-        // whatever the look's order, and the neighbour is a fruit of its own.
-        let look = [sighting(44.0, true, false), sighting(3.0, false, false)];
-        assert_eq!(assign(&tracks, &look), vec![Match::New, Match::Track(0)]);
-        // Seen alone, the neighbour would be taken for the fruit (within 8 cm, partly hidden).
-        assert_eq!(one(&tracks, sighting(44.0, true, false)), Match::Track(0));
-        // One fruit boxed twice, a few millimetres apart: one sighting, the other dropped,
-        // for a fruit seen before and for a new one alike.
-        let look = [sighting(2.0, false, false), sighting(6.0, false, false)];
-        assert_eq!(assign(&tracks, &look), vec![Match::Track(0), Match::Twice]);
-        let look = [
-            sighting(200.0, false, false),
-            sighting(210.0, false, false),
-            sighting(250.0, false, false),
-        ];
-        assert_eq!(
-            assign(&tracks, &look),
-            vec![Match::New, Match::Twice, Match::New],
-            "25 mm apart or more: two fruit"
-        );
-        assert!(assign(&tracks, &[]).is_empty());
-    }
-
-    #[test]
-    fn a_partial_sighting_never_moves_a_fruit_seen_whole() {
-        let mut t = Track::new(0, &sighting(0.0, false, false));
-        t.in_view = false;
-        assert!(!t.sighted(&sighting(30.0, true, true)));
-        assert!(t.in_view);
-        assert_eq!(t.ned, sighting(0.0, false, false).ned);
-        assert!(!t.stem_seen, "nothing of the partial sighting is taken");
-        assert_eq!(t.size_mm, 90.0);
-        // Seen whole again, it moves there.
-        assert!(t.sighted(&sighting(10.0, false, true)));
-        assert_eq!(t.ned, sighting(10.0, false, false).ned);
-        assert!(t.stem_seen);
-    }
-
-    #[test]
-    fn a_fruit_only_ever_partly_seen_follows_its_latest_sighting_until_seen_whole() {
-        let mut t = Track::new(0, &sighting(0.0, true, false));
-        assert!(t.sighted(&sighting(20.0, true, false)));
-        assert_eq!(t.ned.x, 0.02);
-        assert!(!t.whole_seen);
-        assert!(t.sighted(&sighting(30.0, false, false)));
-        assert!(t.whole_seen);
-        assert!(!t.sighted(&sighting(40.0, true, false)));
-        assert_eq!(t.ned.x, 0.03);
-    }
-
-    #[test]
-    fn a_stem_seen_once_is_kept_and_moves_with_the_fruit() {
-        let mut t = Track::new(0, &sighting(0.0, false, true));
-        let mut later = sighting(10.0, false, false);
-        later.peduncle_ned.z += 0.05; // the shape rule's point, elsewhere
-        assert!(t.sighted(&later));
-        let moved = sighting(0.0, false, true).peduncle_ned + Vector3::new(0.01, 0.0, 0.0);
-        assert!((t.peduncle_ned - moved).norm() < 1e-12);
-        assert!(t.stem_seen);
-    }
 }

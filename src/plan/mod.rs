@@ -126,6 +126,11 @@ pub struct PlannerConfig {
     pub reposition_radius_mm: f64,
     /// Depth into the task-feasible set wanted for that place (mm).
     pub reposition_depth_mm: f64,
+    /// That place is then moved, where it can be, this far inside where the full plan holds
+    /// along each of the arm frame's axes (mm; 0 = not moved): a hovering vehicle wanders a
+    /// few centimetres about its hold point, and the map's depth, of where both arms stage,
+    /// does not see where an approach pose or a path runs out ([`Planner::centre`]).
+    pub hover_margin_mm: f64,
     /// Longest displacement suggested at once (m); the unbounded one is returned too.
     pub max_step_m: f64,
 }
@@ -150,6 +155,7 @@ impl Default for PlannerConfig {
             pauses: Pauses::default(),
             reposition_radius_mm: 600.0,
             reposition_depth_mm: 40.0,
+            hover_margin_mm: 20.0,
             max_step_m: 1.0,
         }
     }
@@ -302,6 +308,10 @@ pub struct Placement {
 /// taken as it is.
 const PLACES_TRIED: usize = 5;
 
+/// Passes [`Planner::centre`] makes at most: each moves the fruit by up to half the hover
+/// margin along each axis.
+const CENTRING_PASSES: usize = 3;
+
 /// The planner for one robot and its workspace map.
 #[derive(Debug, Clone)]
 pub struct Planner<'a> {
@@ -383,6 +393,7 @@ impl<'a> Planner<'a> {
             ("travel_weight", cfg.travel_weight),
             ("horizontal_weight", cfg.horizontal_weight),
             ("reposition_depth_mm", cfg.reposition_depth_mm),
+            ("hover_margin_mm", cfg.hover_margin_mm),
             ("pauses", p.fixer_close_s.min(p.fix_delay_s).min(p.grasp_s)),
             ("pauses", p.fixer_open_s.min(p.release_s)),
         ];
@@ -550,7 +561,7 @@ impl<'a> Planner<'a> {
     }
 
     /// The vehicle's move that brings the fruit at `fruit_mm` to `to` (both arm frame, mm).
-    fn placement(&self, fruit_mm: &Point3<f64>, to: Point3<f64>) -> Placement {
+    pub fn placement(&self, fruit_mm: &Point3<f64>, to: Point3<f64>) -> Placement {
         // The fruit stays put in the world: moving the vehicle by d moves it by -d in the arm frame.
         let d = self.arm_to_body * (fruit_mm - to) * 1e-3;
         Placement {
@@ -561,8 +572,9 @@ impl<'a> Planner<'a> {
     }
 
     /// The best place for the fruit at `fruit_mm` among the reposition candidates where
-    /// `keep` holds: the first where both arms plan in full at `up` (with `true`), else the
-    /// best-ranked (with `false`). The map is for level hover and checks staging only.
+    /// `keep` holds: the first where both arms plan in full at `up`, moved inside where they
+    /// still do ([`Planner::centre`]; with `true`), else the best-ranked (with `false`). The
+    /// map is for level hover and checks staging only.
     fn place(
         &self,
         fruit_mm: &Point3<f64>,
@@ -587,8 +599,73 @@ impl<'a> Planner<'a> {
                 self.plan_here(c, &(*c + peduncle_offset), up, current)
                     .is_ok()
             })
-            .map(|c| (*c, true))
+            .map(|c| (self.centred(c, peduncle_offset, up, current, &keep), true))
             .or(cands.first().map(|c| (*c, false)))
+    }
+
+    /// A fruit that plans in full at `fruit_mm` (the fixer grasping at `peduncle_mm`, the
+    /// vehicle at `attitude`) moved, its grasp point with it, inside where the full plan holds
+    /// and `keep` does too, towards the middle of that along each of the arm frame's axes until
+    /// `hover_margin_mm` is left each way (or as near it as there is room): a hovering vehicle
+    /// wanders a few centimetres about its hold point. Where a reposition brings a fruit, and
+    /// where the bench sets one up.
+    pub fn centre(
+        &self,
+        fruit_mm: &Point3<f64>,
+        peduncle_mm: &Point3<f64>,
+        attitude: &UnitQuaternion<f64>,
+        current: [Joints; 2],
+        keep: impl Fn(&Point3<f64>) -> bool,
+    ) -> Point3<f64> {
+        let up = self.up_arm(attitude);
+        self.centred(fruit_mm, &(peduncle_mm - fruit_mm), &up, current, &keep)
+    }
+
+    /// `fruit_mm` (its grasp point at `peduncle_offset` from it) moved towards the middle of
+    /// where the full plan holds (and `keep` does) along each of the arm frame's axes, as far
+    /// as probes half the hover margin and the whole margin to each side find it, in up to
+    /// [`CENTRING_PASSES`] passes; never to where it does not plan. An axis whose both sides
+    /// hold the margin stays: the margin is wanted, not more. At the near end of the
+    /// gripper's reach, where no approach pose is left short of the fruit, the hovering
+    /// bench's fruit set up 40 mm deep in the map were out of reach after a 10 mm drift
+    /// towards the tree.
+    fn centred(
+        &self,
+        fruit_mm: &Point3<f64>,
+        peduncle_offset: &Vector3<f64>,
+        up: &Vector3<f64>,
+        current: [Joints; 2],
+        keep: &impl Fn(&Point3<f64>) -> bool,
+    ) -> Point3<f64> {
+        let plans = |p: &Point3<f64>| {
+            keep(p)
+                && self
+                    .plan_here(p, &(p + peduncle_offset), up, current)
+                    .is_ok()
+        };
+        let half = self.cfg.hover_margin_mm / 2.0;
+        let mut c = *fruit_mm;
+        if half <= 0.0 {
+            return c;
+        }
+        for _ in 0..CENTRING_PASSES {
+            let mut shift = Vector3::zeros();
+            for axis in 0..3 {
+                let e = Vector3::ith(axis, half);
+                // Half-margin steps that still plan, each way (0, 1 or 2).
+                let room = |dir: f64| {
+                    (1..=2)
+                        .take_while(|&k| plans(&(c + e * (dir * f64::from(k)))))
+                        .count() as f64
+                };
+                shift += e * ((room(1.0) - room(-1.0)) / 2.0);
+            }
+            if shift == Vector3::zeros() || !plans(&(c + shift)) {
+                break;
+            }
+            c += shift;
+        }
+        c
     }
 
     fn not_feasible(

@@ -6,24 +6,29 @@
 //! [`BenchConfig`]. Out: a [`TrialReport`] per trial (handed over as each ends) and the
 //! [`BenchReport`].
 //!
-//! Per trial: a seeded scene is placed so that one of its fruits (the one nearest the scene's own
-//! camera among those no longer than the iris is sent for, `arms.fruit_max_mm`, as the mission's
-//! choice has it; the next when that one will not show) hangs at a random point of the
-//! task-feasible set the camera sees, at least the planner's reposition depth inside it (where the
-//! mission's repositioning brings a fruit), where its stem is in sight at the fixer's grasp height
-//! (100 mm above the fruit) and the 20 mm below it (in the picture and not behind a leaf or
-//! branch: [`world::stem_in_sight`]), and where the planner plans in full, with at least
-//! [`MIN_VISIBLE`] of the fruit in view: a human setting up the bench would do no less. The stem
-//! condition matters: seen, the fixer grasps it where perception found it (on the bench it held 19
-//! of 19 times); unseen, only by the paper's "100 mm straight up", which the orchard's tilted fruit
-//! and leaning stems defeat about two times in three (the mission moves to see a stem, and skips a
-//! fruit whose stem it never sees). From the arms' working distance the camera, pitched 15° down,
-//! sees the grasp height only for the lower part of the task-feasible set.
+//! Per trial: a seeded scene is placed, in front of where the vehicle holds (hovering: its hold
+//! point, level; the wind pushes it about that), so that one of its fruits (the one nearest
+//! the scene's own camera among those no longer than the iris is sent for,
+//! `arms.fruit_max_mm`, as the mission's choice has it; the next when that one will not show)
+//! hangs at a random point of the task-feasible set the camera sees, at least the planner's
+//! reposition depth inside it, then moved towards the middle of where the full plan holds by
+//! up to the hover margin ([`avoharvest::plan::Planner::centre`], the fixer grasping the
+//! fruit's own stem; where the mission's repositioning brings a fruit), where its stem is in
+//! sight at the fixer's grasp height (100 mm above the fruit) and the 20 mm below it (in the
+//! picture and not behind a leaf or branch: [`world::stem_in_sight`]), and where the planner
+//! plans in full, with at least [`MIN_VISIBLE`] of the fruit in view: a human setting up the
+//! bench would do no less. The stem condition matters: seen, the fixer grasps it where
+//! perception found it (on the bench it held 19 of 19 times); unseen, only by the paper's
+//! "100 mm straight up", which the orchard's tilted fruit and leaning stems defeat about two
+//! times in three (the mission moves to see a stem, and skips a fruit whose stem it never
+//! sees). From the arms' working distance the camera, pitched 15° down, sees the grasp height
+//! only for the lower part of the task-feasible set.
 //!
 //! Then the companion's code does the rest, unchanged: the camera renders a frame from the
 //! vehicle's true pose, perception locates the fruit, the closest one the planner can harvest
-//! and not measured too long for the iris is chosen (at the pose the companion estimates for
-//! the frame's capture time), and the
+//! and not measured too long for the iris is chosen (each fruit fixed in the world at the pose
+//! the companion estimates for the frame's capture time, and planned from where the vehicle
+//! holds, as the mission plans), and the
 //! harvest sequence runs through the runner over LX-16A bytes to emulated servos on a
 //! pseudo-terminal. The physics ([`crate::arms`]) steps at every look of the runner from the
 //! servos' true positions and the vehicle's true pose, and says what happened.
@@ -116,7 +121,8 @@ pub struct TrialReport {
     /// How far the companion's estimate of the vehicle's pose at the frame's capture was
     /// from the truth: `[position (mm), attitude (deg)]`.
     pub capture_pose_error: [f64; 2],
-    /// Where perception put the chosen fruit (arm frame, mm), if one was chosen.
+    /// Where perception put the chosen fruit (arm frame at the pose the vehicle holds, mm), if
+    /// one was chosen.
     pub target_arm_mm: Option<[f64; 3]>,
     /// Perception saw the chosen fruit's stem (else the fixer aimed by the paper's rule).
     pub peduncle_seen: bool,
@@ -475,6 +481,15 @@ impl Rig<'_> {
             )?;
         }
         let homes = self.v.robot.homes();
+        // Planned, as the mission plans, from where the vehicle holds: each fruit fixed in the
+        // world at the capture's pose and seen from the held one (the sequence corrects every
+        // move in from the latest pose).
+        let held = self.vehicle.held();
+        let from_held = |arm_m: &Point3<f64>| {
+            self.mounting
+                .to_arm(&held, &self.mounting.to_ned(&est, arm_m))
+                * 1000.0
+        };
         // Closest first, as the mission picks, but those seen whole before those partly out of
         // sight (their centre is the less sure: see `Fruit::partly_hidden`); each fruit passed
         // over says why.
@@ -486,18 +501,18 @@ impl Rig<'_> {
                 passed.push(format!("{:.0} mm long", f.longest_mm()));
                 return None;
             }
-            let mm = f.position_arm_m * 1000.0;
+            let mm = from_held(&f.position_arm_m);
             // The fixer grasps the stem where perception saw it, else by the fruit's shape.
-            let ped = f.grasp_arm_m() * 1000.0;
-            match self.planner.plan_grasp(&mm, &ped, &est.attitude, homes) {
-                Ok(p) => Some((f, ped / 1000.0, p)),
+            let ped = from_held(&f.grasp_arm_m());
+            match self.planner.plan_grasp(&mm, &ped, &held.attitude, homes) {
+                Ok(p) => Some((f, mm, p)),
                 Err(e) => {
                     passed.push(format!("not feasible: {e}"));
                     None
                 }
             }
         });
-        let Some((fruit, peduncle_arm_m, plan)) = chosen else {
+        let Some((fruit, held_mm, plan)) = chosen else {
             report.result = format!(
                 "no target: {} fruit located, none the planner can harvest that fits the iris \
                  ({})",
@@ -506,8 +521,7 @@ impl Rig<'_> {
             );
             return Ok((report, judge.into_readout()));
         };
-        let target_arm_m = fruit.position_arm_m;
-        report.target_arm_mm = Some((target_arm_m * 1000.0).coords.into());
+        report.target_arm_mm = Some(held_mm.coords.into());
         report.peduncle_seen = fruit.peduncle_arm_m.is_some();
         report.stem_search = fruit.peduncle.as_ref().err().map(ToString::to_string);
 
@@ -528,8 +542,8 @@ impl Rig<'_> {
             planner: &self.planner,
             mounting: &self.mounting,
             target: Target {
-                fruit_ned: self.mounting.to_ned(&est, &target_arm_m),
-                peduncle_ned: self.mounting.to_ned(&est, &peduncle_arm_m),
+                fruit_ned: self.mounting.to_ned(&est, &fruit.position_arm_m),
+                peduncle_ned: self.mounting.to_ned(&est, &fruit.grasp_arm_m()),
             },
             guard,
             error: None,
@@ -567,8 +581,9 @@ impl Rig<'_> {
             .filter(|f| (f.half_top + f.half_bottom) * 1000.0 <= self.v.robot.fruit_max_mm)
             .collect();
         anchors.sort_by(|a, b| a.center.z.total_cmp(&b.center.z));
-        // Where the vehicle is now: the branch is set up in front of it, as a person would.
-        let (here, _) = self.vehicle.truth();
+        // The branch is set up in front of where the vehicle holds, as a person would (and as
+        // the mission's reposition puts a fruit), not where a gust has pushed it this moment.
+        let here = self.vehicle.held();
         let homes = self.v.robot.homes();
         for anchor in anchors.iter().map(|f| f.id) {
             if let Some(tree) = self.place_fruit(scene, anchor, &here, homes, &mut rng) {
@@ -591,9 +606,27 @@ impl Rig<'_> {
         let grasp_m = self.v.robot.peduncle_offset_mm / 1000.0;
         for _ in 0..PLACEMENT_TRIES {
             let p = self.targets[rng.random_range(0..self.targets.len())];
-            if self.planner.plan(&p, &here.attitude, homes).is_err() {
+            // Where the fixer grasps this fruit's stem: the same offset from its centre
+            // wherever the tree is put (placing only moves it).
+            let tree = place_tree(scene, anchor, &p, &self.mounting, here);
+            let hanging = HangingFruit::from_scene(&scene.fruits[anchor], &tree);
+            let grasp_ned = hanging.peduncle_at_height(grasp_m);
+            let stem = self.mounting.to_arm(here, &grasp_ned) * 1000.0 - p;
+            if self
+                .planner
+                .plan_grasp(&p, &(p + stem), &here.attitude, homes)
+                .is_err()
+            {
                 continue;
             }
+            // Moved inside where the arms reach, as the mission's reposition moves a fruit.
+            let camera = &self.pipeline.camera;
+            let p = self
+                .planner
+                .centre(&p, &(p + stem), &here.attitude, homes, |c| {
+                    camera.sees_arm_point(&(c / 1000.0))
+                        && camera.sees_arm_point(&((c + stem) / 1000.0))
+                });
             let tree = place_tree(scene, anchor, &p, &self.mounting, here);
             let cam = camera_in_scene(&self.pipeline.camera, &self.mounting, here, &tree);
             let frame = render(scene, &self.pipeline.camera.intrinsics, &cam);

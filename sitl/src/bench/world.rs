@@ -91,6 +91,24 @@ impl Vehicle {
         }
     }
 
+    /// The pose the vehicle holds: standing still, its pose; hovering, the companion's hold
+    /// point, level, at the heading it flies now. The wind tilts and pushes a hovering vehicle
+    /// about that pose, and the mission's reposition puts a fruit deep in the task-feasible
+    /// set from there, not from wherever a gust has taken the vehicle at the moment.
+    pub fn held(&self) -> VehiclePose {
+        match self {
+            Vehicle::Still { pose, .. } => *pose,
+            Vehicle::Hovering { hold_ned_m, .. } => {
+                let (now, _) = self.truth();
+                let (_, _, heading) = now.attitude.euler_angles();
+                VehiclePose {
+                    attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, heading),
+                    ned_m: *hold_ned_m,
+                }
+            }
+        }
+    }
+
     /// What the companion believes the pose is now, and the velocity its corrections lead by
     /// ([`pose_and_velocity`]); standing still, the pose itself and no velocity.
     pub fn latest_estimate(&self) -> Result<(VehiclePose, Vector3<f64>)> {

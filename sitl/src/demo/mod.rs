@@ -290,6 +290,8 @@ pub struct DemoFruit {
     pub stem_seen: bool,
     /// The vehicle moved to bring its stem into view.
     pub stem_look: bool,
+    /// The vehicle moved to bring it, in reach at an edge, inside by the hover margin.
+    pub centred: bool,
     /// First seen (s from the mission's start).
     pub seen_s: f64,
     /// The true fruit `truth` describes ([`WorldFruit::id`]), if the world has any.
@@ -1000,6 +1002,7 @@ fn summarise(
                 repositions: f.repositions,
                 stem_seen: f.stem_seen,
                 stem_look: f.stem_look,
+                centred: f.centred,
                 seen_s: f.seen_s,
                 truth_id: nearest.map(|(id, _)| id),
                 aims,

@@ -182,6 +182,7 @@ mod tests {
             repositions: 1,
             stem_seen: true,
             stem_look: false,
+            centred: false,
             seen_s: 10.0 + f64::from(id),
             truth_id: Some(truth_id),
             aims: Vec::new(),
