@@ -40,8 +40,8 @@ pub enum Line {
         /// The look's perception time (ms).
         perception_ms: Option<f64>,
     },
-    /// `fruit N out of reach: moving ...`, `fruit N stem out of view: moving ...` (the fruit)
-    /// or `fruit seen before are out of view`.
+    /// `fruit N out of reach: moving ...`, `fruit N stem out of view: moving ...`, `fruit N
+    /// at the edge of reach: moving ...` (the fruit) or `fruit seen before are out of view`.
     Reposition(Option<u32>),
     /// `harvesting fruit N (attempt K)`: the fruit.
     Attempt(u32),
@@ -172,7 +172,14 @@ pub fn parse(line: &str) -> Line {
     } else if line.starts_with("backing away from the tree") || line.starts_with("mission done") {
         Some(Line::End)
     } else if let Some((id, rest)) = fruit_id(line) {
-        if rest.starts_with(" out of reach") || rest.starts_with(" stem out of view") {
+        if [
+            " out of reach",
+            " stem out of view",
+            " at the edge of reach",
+        ]
+        .iter()
+        .any(|p| rest.starts_with(p))
+        {
             Some(Line::Reposition(Some(id)))
         } else if let Some(n) = rest
             .strip_prefix(" skipped after ")
@@ -300,6 +307,10 @@ mod tests {
                 "fruit 4 stem out of view: moving (0.04, -0.02, -0.04) m, arms stowed (to see it)"
             ),
             Line::Reposition(Some(4))
+        );
+        assert_eq!(
+            parse("fruit 5 at the edge of reach: moving (0.01, 0.00, 0.01) m, arms stowed (to centre it)"),
+            Line::Reposition(Some(5))
         );
         assert_eq!(parse("harvesting fruit 12 (attempt 2)"), Line::Attempt(12));
         assert_eq!(
