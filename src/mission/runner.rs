@@ -72,6 +72,12 @@ const POSE_WAIT_S: f64 = 0.5;
 const SETTLE_TIMEOUT_S: f64 = 15.0;
 /// Take-off altitude reached within this (m).
 const TAKEOFF_TOL_M: f64 = 0.15;
+/// Risen this far above where it stood (m), the vehicle has taken off.
+const CLIMBING_M: f64 = 0.3;
+/// How long a refused take-off is given to show a climb (s): the refusal of a repeat comes 3 s
+/// after the first send, by when a take-off that went through has risen well past
+/// [`CLIMBING_M`].
+const CLIMB_CONFIRM_S: f64 = 3.0;
 /// How long take-off, landing and disarming may take (s).
 const CLIMB_TIMEOUT_S: f64 = 40.0;
 
@@ -492,7 +498,28 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             self.say(format!("landed: taking off to {altitude:.1} m"));
             self.link_call("mode", link.set_mode(flavour.offboard_mode()))?;
             self.link_call("arming", link.arm())?;
-            self.link_call("take-off", link.takeoff(altitude as f32))?;
+            let ground_z = link.latest_position().map(|p| p.ned_m.z);
+            if let Err(stop) = self.link_call("take-off", link.takeoff(altitude as f32)) {
+                // A take-off whose ACK was lost is sent again, and an autopilot already
+                // climbing refuses the repeat (ArduCopter's user take-off fails once the
+                // vehicle flies): the climb, not the last answer, says whether it took off.
+                let climbing = || {
+                    ground_z
+                        .zip(link.latest_position())
+                        .is_some_and(|(z0, p)| p.ned_m.z < z0 - CLIMBING_M)
+                };
+                if matches!(stop, Stop::Safety(..)) {
+                    return Err(stop);
+                }
+                match self.wait_until("a climb", CLIMB_CONFIRM_S, climbing) {
+                    Ok(()) => self.say(
+                        "take-off: the repeated command was refused, but the vehicle is climbing"
+                            .into(),
+                    ),
+                    Err(Stop::Failed(_)) => return Err(stop),
+                    Err(other) => return Err(other),
+                }
+            }
             self.wait_until("take-off altitude", CLIMB_TIMEOUT_S, || {
                 link.latest_position()
                     .is_some_and(|p| p.ned_m.z < -(altitude - TAKEOFF_TOL_M))
