@@ -74,9 +74,8 @@ const SETTLE_TIMEOUT_S: f64 = 15.0;
 const TAKEOFF_TOL_M: f64 = 0.15;
 /// Risen this far above where it stood (m), the vehicle has taken off.
 const CLIMBING_M: f64 = 0.3;
-/// How long a refused take-off is given to show a climb (s): the refusal of a repeat comes 3 s
-/// after the first send, by when a take-off that went through has risen well past
-/// [`CLIMBING_M`].
+/// How long a refused take-off is given to show a climb (s): one that went through rises
+/// [`CLIMBING_M`] within about a second.
 const CLIMB_CONFIRM_S: f64 = 3.0;
 /// How long take-off, landing and disarming may take (s).
 const CLIMB_TIMEOUT_S: f64 = 40.0;
