@@ -31,5 +31,6 @@ limits:                         # the defaults, written out
   max_attempts: 2               # harvest tries per fruit before it is skipped
   max_repositions: 3            # reposition steps towards one fruit before it is skipped as infeasible
   require_seen_stem: true       # harvest only fruit whose stem a look has seen
+  canopy_clearance_m: 0.0       # no move takes the vehicle's centre nearer the canopy face (m, -1..=5)
 
 end: land                       # after the last station or a budget: land | rtl | hold

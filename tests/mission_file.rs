@@ -105,6 +105,7 @@ fn limits_default_to_the_documented_values() {
     assert_eq!(l.max_attempts, 2);
     assert_eq!(l.max_repositions, 3);
     assert!(l.require_seen_stem);
+    assert_eq!(l.canopy_clearance_m, 0.0);
 }
 
 #[test]
@@ -281,7 +282,7 @@ fn station_fruit_budgets_are_bounded() {
 #[test]
 fn every_limit_is_checked_with_its_range() {
     type Set = fn(&mut Limits);
-    let cases: [(Set, &str, &[&str]); 10] = [
+    let cases: [(Set, &str, &[&str]); 12] = [
         (
             |l| l.max_step_m = 0.01,
             "limits.max_step_m",
@@ -326,6 +327,16 @@ fn every_limit_is_checked_with_its_range() {
             |l| l.time_budget_s = f64::INFINITY,
             "limits.time_budget_s",
             &["must be > 0"],
+        ),
+        (
+            |l| l.canopy_clearance_m = -1.5,
+            "limits.canopy_clearance_m",
+            &["[-1, 5] m", "0 is usual"],
+        ),
+        (
+            |l| l.canopy_clearance_m = f64::NAN,
+            "limits.canopy_clearance_m",
+            &["[-1, 5] m"],
         ),
         (
             |l| l.max_attempts = 0,

@@ -134,7 +134,14 @@ fn fruit_whose_stem_is_never_seen_are_skipped_and_said_so() {
     let blind = |p: &mut avoharvest::perception::pipeline::Pipeline| {
         p.peduncle.settings.min_inliers = usize::MAX;
     };
-    let flight = fly_seeing(v, blind, None, Conditions::default(), "no-stem");
+    let flight = fly_seeing(
+        v,
+        blind,
+        short_mission(),
+        None,
+        Conditions::default(),
+        "no-stem",
+    );
     let s = nothing_attempted(&flight);
     let (mut skipped, mut looked) = (0, 0);
     for f in &s.fruits {
@@ -159,6 +166,40 @@ fn fruit_whose_stem_is_never_seen_are_skipped_and_said_so() {
         }
     }
     assert!(skipped >= 1 && looked >= 1, "{:?}", s.fruits);
+    let _ = std::fs::remove_dir_all(flight.dir);
+}
+
+#[test]
+fn fruit_only_a_move_into_the_canopy_reaches_are_skipped_and_the_vehicle_stays_out() {
+    let v = avoharvest::load_validated(None, None).unwrap();
+    // Hovering 0.9 m short of the face, the arms reach 0.46 m ahead of the vehicle's centre
+    // and the fruit hang 0-0.65 m behind the face: kept 0.75 m short of it, none is in reach.
+    let mut mission = short_mission();
+    mission.limits.canopy_clearance_m = 0.75;
+    let st = &mission.stations[0];
+    let (face_north, hover_north) = (st.tree_ne_m[0], st.hover_ned_m().x);
+    assert_eq!(st.heading_deg, 0.0, "the check below measures along north");
+    let flight = fly_seeing(v, |_| {}, mission, None, Conditions::default(), "canopy");
+    let s = nothing_attempted(&flight);
+    let mut deep = 0;
+    for f in &s.fruits {
+        if f.companion.contains("too deep in the canopy") {
+            assert!(
+                f.companion.contains("limits.canopy_clearance_m (0.75 m)"),
+                "{}",
+                f.companion
+            );
+            deep += 1;
+        }
+    }
+    assert!(deep >= 1, "{:?}", s.fruits);
+    // Its true track never went nearer the tree than the limit, give or take the hover's
+    // drift (the guard's 5 cm).
+    let nearest = s.track.iter().map(|p| p[1]).fold(f64::MIN, f64::max);
+    assert!(
+        nearest <= face_north - 0.75 + 0.05,
+        "{nearest} m north (face {face_north}, hover {hover_north})"
+    );
     let _ = std::fs::remove_dir_all(flight.dir);
 }
 

@@ -50,6 +50,10 @@ const HOVER_TOLERANCE_M: RangeInclusive<f64> = 0.01..=0.5;
 
 const BATTERY_RESERVE_PCT: RangeInclusive<f64> = 0.0..=100.0;
 
+/// `limits.canopy_clearance_m`: a metre into the canopy is not a clearance, five metres short
+/// of it leaves nothing in reach.
+const CANOPY_CLEARANCE_M: RangeInclusive<f64> = -1.0..=5.0;
+
 /// A harvest mission: trees to visit in order, budgets, limits, what to do at the end.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -116,6 +120,12 @@ pub struct Limits {
     /// at a point from the fruit's shape, whose jaw missed the stem on 13 of 29 attempts over
     /// three twenty-seed demo runs, against 35 of 403 on a seen stem.
     pub require_seen_stem: bool,
+    /// No move takes the vehicle's centre nearer than this to the station's canopy face
+    /// (`tree_ne_m`, along the heading; m): a fruit that only a move past it brings in reach
+    /// is skipped. 0 lets the body in up to its front (0.2 m ahead of the centre), the arms
+    /// reach 0.26 m beyond that; negative lets the centre in that far. A vehicle already
+    /// nearer (a short `standoff_m`) goes no deeper.
+    pub canopy_clearance_m: f64,
 }
 
 impl Default for Limits {
@@ -129,6 +139,7 @@ impl Default for Limits {
             max_attempts: 2,
             max_repositions: 3,
             require_seen_stem: true,
+            canopy_clearance_m: 0.0,
         }
     }
 }
@@ -308,6 +319,13 @@ impl Limits {
             &BATTERY_RESERVE_PCT,
             "%",
             "35 is usual",
+        );
+        v.within(
+            &k("canopy_clearance_m"),
+            self.canopy_clearance_m,
+            &CANOPY_CLEARANCE_M,
+            "m",
+            "the vehicle's centre stays this far short of the canopy face; 0 is usual",
         );
         v.positive(
             &k("time_budget_s"),

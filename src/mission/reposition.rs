@@ -58,6 +58,40 @@ pub fn bounded_step(offset: Vector3<f64>, max_step_m: f64) -> Vector3<f64> {
     }
 }
 
+/// How near the canopy a move may take the vehicle: its centre stays `clearance_m` short of
+/// the canopy face along the heading (or no nearer than it already is). The sim has no
+/// vehicle-leaf contact, and a camera pushed into the leaves sees no depth: a demo flight
+/// that went 0.17 m past the face to reach a fruit 0.58 m behind it was blinded there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CanopyLimit {
+    /// The canopy face: north, east (m, local NED).
+    pub face_ne: [f64; 2],
+    /// The heading the vehicle faces the tree at (rad).
+    pub heading_rad: f64,
+    /// How far short of the face the vehicle's centre stays (m; negative: how far in).
+    pub clearance_m: f64,
+}
+
+impl CanopyLimit {
+    /// How far `p` (local NED, m) is past the face along the heading (m; negative: short).
+    fn depth_m(&self, p: &Vector3<f64>) -> f64 {
+        let (sin, cos) = self.heading_rad.sin_cos();
+        (p.x - self.face_ne[0]) * cos + (p.y - self.face_ne[1]) * sin
+    }
+
+    /// A move from `from` to `to` (local NED, m) within the limit: `to` drawn back along the
+    /// heading to the limit where it goes past it, with how far past it went (m; 0 within).
+    pub fn bound(&self, from: &Vector3<f64>, to: &Vector3<f64>) -> (Vector3<f64>, f64) {
+        let deepest = (-self.clearance_m).max(self.depth_m(from));
+        let past = self.depth_m(to) - deepest;
+        if past <= 0.0 {
+            return (*to, 0.0);
+        }
+        let (sin, cos) = self.heading_rad.sin_cos();
+        (to - Vector3::new(cos, sin, 0.0) * past, past)
+    }
+}
+
 /// Decides when the vehicle has settled: within `tol_m` of the target and slower than
 /// `speed_mps`, continuously for `dwell_s`. Pure: samples and times are passed in.
 #[derive(Debug, Clone, PartialEq)]
@@ -171,6 +205,43 @@ mod tests {
         assert!((s.x / s.y - 0.75).abs() < 1e-12);
         assert_eq!(bounded_step(Vector3::new(0.2, 0.0, 0.0), 1.0).x, 0.2);
         assert_eq!(bounded_step(Vector3::zeros(), 1.0), Vector3::zeros());
+    }
+
+    #[test]
+    fn moves_stop_short_of_the_canopy_face() {
+        // Facing east at a face 8 m east of home, kept 0.1 m short of it.
+        let limit = CanopyLimit {
+            face_ne: [2.0, 8.0],
+            heading_rad: std::f64::consts::FRAC_PI_2,
+            clearance_m: 0.1,
+        };
+        let from = Vector3::new(2.0, 7.1, -3.0);
+        // Across the heading and up: untouched.
+        let side = Vector3::new(2.5, 7.5, -3.2);
+        assert_eq!(limit.bound(&from, &side), (side, 0.0));
+        // 0.3 m past the limit: drawn back to it along the heading only.
+        let (to, past) = limit.bound(&from, &Vector3::new(2.4, 8.2, -3.1));
+        assert!((past - 0.3).abs() < 1e-12, "{past}");
+        assert!((to - Vector3::new(2.4, 7.9, -3.1)).norm() < 1e-12, "{to}");
+        // Already past it (a short standoff): no deeper, back out freely.
+        let near = Vector3::new(2.0, 7.95, -3.0);
+        let (to, past) = limit.bound(&near, &Vector3::new(2.0, 8.05, -3.0));
+        assert!(
+            (past - 0.1).abs() < 1e-12 && (to.y - 7.95).abs() < 1e-12,
+            "{to} {past}"
+        );
+        let back = Vector3::new(2.0, 7.5, -3.0);
+        assert_eq!(limit.bound(&near, &back), (back, 0.0));
+        // A negative clearance lets the centre in that far.
+        let inside = CanopyLimit {
+            clearance_m: -0.2,
+            ..limit
+        };
+        let (to, past) = inside.bound(&from, &Vector3::new(2.0, 8.5, -3.0));
+        assert!(
+            (past - 0.3).abs() < 1e-12 && (to.y - 8.2).abs() < 1e-12,
+            "{to} {past}"
+        );
     }
 
     #[test]

@@ -14,17 +14,18 @@
 //! from the pose a gust had pushed it to at the capture: the closest fruit the planner can
 //! harvest from there is harvested; when none can be, the hold point moves (arms stowed) by
 //! the planner's suggested displacement for the closest one, bounded by the mission's and
-//! the operator's step limits, and the vehicle settles and looks again. A fruit whose stem no
-//! look has seen is first brought, once, where the camera sees its stem too
-//! ([`crate::plan::Planner::stem_view`]), and so is one that must be moved anyway; one in
-//! reach at an edge of the arms' reach is first moved inside by the hover margin, once
-//! ([`crate::plan::Planner::centre`]): a gust towards that edge would refuse the move in. A
-//! fruit is skipped, with the reason, when it stays out of reach after `max_repositions`
-//! moves, when moving cannot help, when its stem stays unseen (`require_seen_stem`), or after
-//! `max_attempts` failed harvests. A harvest the sequence completed counts once the next look
-//! no longer sees the fruit on the tree. Budgets (fruits per station and mission, the
-//! operator's maximum, time, battery reserve) end a station or the mission; the mission's end
-//! action follows. A stop of the link (operator abort, link loss, pilot takeover, low
+//! the operator's step limits and never nearer the canopy face than `canopy_clearance_m`,
+//! and the vehicle settles and looks again. A fruit whose stem no look has seen is first
+//! brought, once, where the camera sees its stem too ([`crate::plan::Planner::stem_view`]),
+//! and so is one that must be moved anyway; one in reach at an edge of the arms' reach is
+//! first moved inside by the hover margin, once ([`crate::plan::Planner::centre`]): a gust
+//! towards that edge would refuse the move in. A fruit is skipped, with the reason, when it
+//! stays out of reach after `max_repositions` moves, when moving cannot help, when only a
+//! move past the canopy limit reaches it, when its stem stays unseen (`require_seen_stem`),
+//! or after `max_attempts` failed harvests. A harvest the sequence completed counts once the
+//! next look no longer sees the fruit on the tree. Budgets (fruits per station and mission,
+//! the operator's maximum, time, battery reserve) end a station or the mission; the mission's
+//! end action follows. A stop of the link (operator abort, link loss, pilot takeover, low
 //! battery) ends it at once: the arms stow, nothing more is sent.
 
 use nalgebra::{UnitQuaternion, Vector3};
@@ -41,7 +42,7 @@ use crate::link::safety::StopReason;
 use crate::link::LinkHandle;
 use crate::mission::file::{EndAction, Mission, Station};
 use crate::mission::frames::Frames;
-use crate::mission::reposition::{bounded_step, fly_to, RepositionError};
+use crate::mission::reposition::{bounded_step, fly_to, CanopyLimit, RepositionError};
 use crate::mission::tracks::{assign, Match, Sighting, Track};
 use crate::model::frames::Mounting;
 use crate::model::robot::Joints;
@@ -628,7 +629,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             // the arms reach only from a gust's far side would be refused once the vehicle
             // comes back.
             let held = self.held();
-            match self.next_step(&mut tracks, &held, &st.hover_ned_m()) {
+            match self.next_step(&mut tracks, &held, st) {
                 Some(step) => {
                     if let Err(s) = self.carry_out(i, step, &mut tracks, &held, &mut harvested_here)
                     {
@@ -738,7 +739,6 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                         rec.stem_seen = t.stem_seen;
                     }
                 }
-                Match::Twice => {}
                 Match::New => {
                     new += 1;
                     self.report.seen += 1;
@@ -806,17 +806,49 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         self.say(format!("fruit {id} skipped: {short}"));
     }
 
-    /// What to do next at the station, planned at the vehicle's `held` pose: harvest the
-    /// closest fruit the planner can reach, or move towards the closest one; `None` when
-    /// nothing is left.
+    /// Whether the fruit of `t` plans from the `held` pose moved by `body` (m, its axes).
+    fn plans_from(&self, held: &VehiclePose, body: &Vector3<f64>, t: &Track) -> bool {
+        let there = VehiclePose {
+            ned_m: held.ned_m + held.attitude * body,
+            ..*held
+        };
+        let m = self.crew.mounting;
+        let fruit_mm = m.to_arm(&there, &t.ned) * 1000.0;
+        let ped_mm = m.to_arm(&there, &t.peduncle_ned) * 1000.0;
+        let homes = self.crew.homes;
+        (self.crew.planner)
+            .plan_grasp(&fruit_mm, &ped_mm, &there.attitude, homes)
+            .is_ok()
+    }
+
+    /// How near station `st`'s canopy this mission lets the vehicle.
+    fn canopy(&self, st: &Station) -> CanopyLimit {
+        CanopyLimit {
+            face_ne: st.tree_ne_m,
+            heading_rad: st.heading_rad(),
+            clearance_m: self.mission.limits.canopy_clearance_m,
+        }
+    }
+
+    /// What to do next at station `st`, planned at the vehicle's `held` pose: harvest the
+    /// closest fruit the planner can reach, or move towards the closest one, never past the
+    /// canopy limit; `None` when nothing is left.
     fn next_step(
         &mut self,
         tracks: &mut [Track],
         held: &VehiclePose,
-        look_point: &Vector3<f64>,
+        st: &Station,
     ) -> Option<StepChoice> {
         let mount = self.crew.mounting;
         let planner = self.crew.planner;
+        let canopy = self.canopy(st);
+        let clearance = canopy.clearance_m;
+        // A move of `body` (m, the held pose's axes) within the canopy limit, and how far past
+        // the limit the asked one went (m).
+        let within = |body: &Vector3<f64>| {
+            let (to, past) = canopy.bound(&held.ned_m, &(held.ned_m + held.attitude * body));
+            (held.attitude.inverse() * (to - held.ned_m), past)
+        };
         let mut order: Vec<usize> = (0..tracks.len())
             .filter(|&k| tracks[k].in_view && !tracks[k].done)
             .collect();
@@ -848,8 +880,11 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
             let unseen = !tracks[k].stem_seen;
             // Brought where its stem is in view, the stem can be seen (on 78 % of fruit,
             // README Peduncle): the fruit's shape alone misses the jaw about half the time.
-            let see_stem =
-                || planner.stem_view(&fruit_mm, &ped_mm, &held.attitude, self.crew.homes, camera);
+            let see_stem = || {
+                planner
+                    .stem_view(&fruit_mm, &ped_mm, &held.attitude, self.crew.homes, camera)
+                    .filter(|p| within(&p.unbounded_body_m).1 == 0.0)
+            };
             match planner.plan_grasp(&fruit_mm, &ped_mm, &held.attitude, self.crew.homes) {
                 Ok(plan) => {
                     // Once at most: from there the stem may still not be found.
@@ -887,9 +922,12 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                                     && camera.sees_arm_point(&((c + stem) / 1000.0))
                             },
                         );
-                        if (to - fruit_mm).norm() >= CENTRE_MIN_MM {
-                            let body = planner.placement(&fruit_mm, to).body_m;
-                            return Some(StepChoice::Centre(k, body));
+                        let p = planner.placement(&fruit_mm, to);
+                        // Short of the canopy limit only: the fruit plans from here anyway.
+                        if (to - fruit_mm).norm() >= CENTRE_MIN_MM
+                            && within(&p.unbounded_body_m).1 == 0.0
+                        {
+                            return Some(StepChoice::Centre(k, p.body_m));
                         }
                     }
                     return Some(StepChoice::Harvest(k, Box::new(plan)));
@@ -912,10 +950,23 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                     } else if reposition.is_none() {
                         // Moving anyway: to where the stem is in view too, if the arms reach
                         // the fruit there.
-                        let body = unseen
-                            .then(see_stem)
-                            .flatten()
-                            .map_or(nf.reposition_body_m, |p| p.body_m);
+                        let stem_place = unseen.then(see_stem).flatten();
+                        let (short, past) = within(&nf.reposition_unbounded_body_m);
+                        let body = match stem_place {
+                            Some(p) => p.body_m,
+                            None if past == 0.0 => nf.reposition_body_m,
+                            // Drawn back to the limit, the place may still do.
+                            None if self.plans_from(held, &short, &tracks[k]) => short,
+                            None => {
+                                let why = format!(
+                                    "too deep in the canopy: reaching it takes the vehicle \
+                                     {past:.2} m nearer the canopy face than \
+                                     limits.canopy_clearance_m ({clearance} m) lets it"
+                                );
+                                self.skip(&mut tracks[k], why, "too deep in the canopy");
+                                continue;
+                            }
+                        };
                         reposition = Some(StepChoice::Reposition(k, body));
                     }
                 }
@@ -924,7 +975,7 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
         // Fruit seen from the station's look point but out of view from here (the camera's
         // field narrows as the vehicle closes in): look again from there.
         let pending = tracks.iter().any(|t| !t.done && !t.in_view);
-        let away = (self.hold_ned - look_point).norm() > RETURN_M;
+        let away = (self.hold_ned - st.hover_ned_m()).norm() > RETURN_M;
         reposition.or((pending && away).then_some(StepChoice::Return))
     }
 
@@ -972,9 +1023,14 @@ impl<A: ArmActuator, F: Frames> Run<'_, '_, A, F> {
                     .max_step_m
                     .min(self.crew.link.param("AVO_STEP_MAX"));
                 let step = bounded_step(held.attitude * body, limit);
+                // Never below the mission's floor, never past the canopy limit (the choice
+                // kept within it already; this is where every move goes through).
                 let mut target = self.hold_ned + step;
-                // Never below the mission's floor.
                 target.z = target.z.min(-self.mission.limits.min_altitude_m);
+                let (target, _) = self
+                    .canopy(&self.mission.stations[station])
+                    .bound(&self.hold_ned, &target);
+                let step = target - self.hold_ned;
                 self.say(format!(
                     "{why}: moving ({:.2}, {:.2}, {:.2}) m, arms stowed ({what})",
                     step.x, step.y, step.z

@@ -1,8 +1,9 @@
 //! Fruit tracking at a station: each look's sightings matched to the fruit seen before.
 //!
 //! In: the sightings of one look (local NED: centre, grasp point, stem seen, partly hidden,
-//! size). Out: for each, the fruit it is (a [`Track`], updated), a new fruit, or the same
-//! fruit boxed twice. Pure: no clock, no I/O.
+//! size; perception locates a fruit the detector boxed twice once,
+//! [`crate::perception::fruits::SAME_FRUIT_TWICE_M`]). Out: for each, the fruit it is (a
+//! [`Track`], updated) or a new fruit. Pure: no clock, no I/O.
 
 use nalgebra::Point3;
 
@@ -14,10 +15,6 @@ const SAME_FRUIT_M: f64 = 0.05;
 /// 110, 114). Matched to a neighbour by mistake, it changes nothing: such a sighting never
 /// moves a fruit seen whole.
 const SAME_FRUIT_PARTIAL_M: f64 = 0.08;
-/// Two sightings of one look closer than this are one fruit the detector boxed twice (m): the
-/// detector's overlapping boxes of one fruit put their centres within a few millimetres,
-/// two fruit side by side are 4 cm or more apart centre to centre.
-const SAME_LOOK_TWICE_M: f64 = 0.025;
 
 /// A fruit at the current station.
 pub(super) struct Track {
@@ -122,16 +119,12 @@ pub(super) enum Match {
     Track(usize),
     /// A fruit not seen before.
     New,
-    /// The same fruit as another sighting of the look (the detector's boxes overlapped).
-    Twice,
 }
 
 /// Each sighting of one look against `tracks`: pairs in reach ([`reach`]) are taken nearest
 /// first, each track and each sighting once, since one look cannot see one fruit twice: a
 /// neighbour 4-5 cm away (clusters put fruit that close) is not taken for the fruit beside
-/// it, nor the fruit's estimate moved onto it. A sighting left over is a new fruit, unless it
-/// lies within [`SAME_LOOK_TWICE_M`] of a sighting given to a track or of a new one before it
-/// (in the look's order, closest to the camera first).
+/// it, nor the fruit's estimate moved onto it. A sighting left over is a new fruit.
 pub(super) fn assign(tracks: &[Track], seen: &[Sighting]) -> Vec<Match> {
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (i, s) in seen.iter().enumerate() {
@@ -151,17 +144,7 @@ pub(super) fn assign(tracks: &[Track], seen: &[Sighting]) -> Vec<Match> {
             taken[k] = true;
         }
     }
-    for i in 0..seen.len() {
-        if out[i].is_some() {
-            continue;
-        }
-        let twice = (0..seen.len()).any(|j| {
-            matches!(out[j], Some(Match::Track(_) | Match::New))
-                && (seen[j].ned - seen[i].ned).norm() < SAME_LOOK_TWICE_M
-        });
-        out[i] = Some(if twice { Match::Twice } else { Match::New });
-    }
-    out.into_iter().flatten().collect()
+    out.into_iter().map(|m| m.unwrap_or(Match::New)).collect()
 }
 
 #[cfg(test)]
@@ -223,20 +206,9 @@ mod tests {
         assert_eq!(assign(&tracks, &look), vec![Match::New, Match::Track(0)]);
         // Seen alone, the neighbour would be taken for the fruit (within 8 cm, partly hidden).
         assert_eq!(one(&tracks, sighting(44.0, true, false)), Match::Track(0));
-        // One fruit boxed twice, a few millimetres apart: one sighting, the other dropped,
-        // for a fruit seen before and for a new one alike.
-        let look = [sighting(2.0, false, false), sighting(6.0, false, false)];
-        assert_eq!(assign(&tracks, &look), vec![Match::Track(0), Match::Twice]);
-        let look = [
-            sighting(200.0, false, false),
-            sighting(210.0, false, false),
-            sighting(250.0, false, false),
-        ];
-        assert_eq!(
-            assign(&tracks, &look),
-            vec![Match::New, Match::Twice, Match::New],
-            "25 mm apart or more: two fruit"
-        );
+        // Two sightings in reach of the fruit: the nearer is it, the other a fruit of its own.
+        let look = [sighting(30.0, false, false), sighting(6.0, false, false)];
+        assert_eq!(assign(&tracks, &look), vec![Match::New, Match::Track(0)]);
         assert!(assign(&tracks, &[]).is_empty());
     }
 

@@ -1,7 +1,8 @@
 //! From detector instances and the aligned depth image to located fruits: a pose per mask in
 //! the camera frame, the same point in the arm frame, whether the arms could harvest it
 //! there, the peduncle grasp point seen above it when its stem is visible, closest first
-//! (paper, Section III-B: the closest candidate is picked). Pure.
+//! (paper, Section III-B: the closest candidate is picked), each fruit once however many
+//! boxes the detector put on it. Pure.
 
 use nalgebra::Point3;
 
@@ -73,9 +74,17 @@ impl Fruit {
 pub struct Located {
     /// Fruits, closest to the camera first.
     pub fruits: Vec<Fruit>,
-    /// Detections without a pose (too few valid depth points), with the reason.
+    /// Detections not located as a fruit of their own, with the reason: too few valid depth
+    /// points for a pose, or the same fruit as a larger mask ([`SAME_FRUIT_TWICE_M`]).
     pub rejected: Vec<([f32; 4], String)>,
 }
+
+/// Two located fruits whose centres are closer than this are one fruit the detector boxed
+/// twice (m): a leaf across a fruit splits it into pieces the detector boxes on their own
+/// besides the whole, whose boxes overlap too little for its suppression to merge them (the
+/// hovering bench's scenes 42012 and 43010: three boxes on one fruit each, centres 4-21 mm
+/// apart). Two fruit side by side are 5 cm or more apart centre to centre.
+pub const SAME_FRUIT_TWICE_M: f64 = 0.025;
 
 /// A box this close to the image's border (px) may be cut by it. On the demo's frames
 /// (seeds 104, 108, 110, 114) fruit with a box within 4 px of the border had their centre
@@ -156,6 +165,30 @@ pub fn locate(
             Err(e) => out.rejected.push((d.bbox, e.to_string())),
         }
     }
+    // Of one fruit boxed more than once, the largest mask stands for it: the more of the
+    // fruit its points cover, the surer its centre (a piece's centre is pulled towards the
+    // piece: on scene 43010 the companion took the piece nearest the camera, and the iris
+    // closed 23 mm from the fruit's centre).
+    out.fruits
+        .sort_by_key(|f| std::cmp::Reverse(f.mask_area_px));
+    let mut kept: Vec<Fruit> = Vec::with_capacity(out.fruits.len());
+    for f in std::mem::take(&mut out.fruits) {
+        let twin = kept
+            .iter()
+            .find(|k| (k.pose.center_m - f.pose.center_m).norm() < SAME_FRUIT_TWICE_M);
+        match twin {
+            Some(k) => out.rejected.push((
+                f.bbox_px,
+                format!(
+                    "the same fruit as the larger mask ({} px) {:.0} mm away",
+                    k.mask_area_px,
+                    (k.pose.center_m - f.pose.center_m).norm() * 1000.0
+                ),
+            )),
+            None => kept.push(f),
+        }
+    }
+    out.fruits = kept;
     out.fruits.sort_by(|a, b| {
         a.pose
             .center_m
@@ -214,6 +247,38 @@ mod tests {
         }
     }
 
+    /// The built-in robot's workspace and camera, to locate fruit with default settings.
+    struct Rig {
+        robot: Robot,
+        ws: WorkspaceMap,
+        cam: Camera,
+    }
+
+    impl Rig {
+        fn builtin() -> Self {
+            let cfg = Config::builtin().unwrap();
+            let robot = Robot::from_config(&cfg, "built-in").unwrap();
+            let ws = WorkspaceMap::build(&robot, 20.0);
+            let cam = Camera::new(&cfg.camera);
+            Self { robot, ws, cam }
+        }
+
+        /// A depth image with nothing in it (mm).
+        fn empty_depth(&self) -> Vec<u16> {
+            let k = self.cam.intrinsics;
+            vec![0u16; (k.width * k.height) as usize]
+        }
+
+        fn locate(&self, instances: &[Instance], depth: &[u16]) -> Located {
+            let stem = PeduncleSearch {
+                up_arm: self.robot.up,
+                settings: Default::default(),
+            };
+            let pose = PoseSettings::default();
+            locate(instances, depth, 0.001, &self.cam, &self.ws, &pose, &stem)
+        }
+    }
+
     #[test]
     fn a_box_within_four_pixels_of_the_border_is_at_the_frame_edge() {
         let inside = [4.0, 4.0, 636.0, 476.0];
@@ -227,34 +292,20 @@ mod tests {
 
     #[test]
     fn fruits_come_closest_first_in_the_arm_frame_with_feasibility() {
-        let cfg = Config::builtin().unwrap();
-        let robot = Robot::from_config(&cfg, "built-in").unwrap();
-        let ws = WorkspaceMap::build(&robot, 20.0);
-        let cam = Camera::new(&cfg.camera);
-        let k = cam.intrinsics;
-        let best_arm = ws.best_visible().unwrap() / 1000.0;
+        let rig = Rig::builtin();
+        let cam = &rig.cam;
+        let best_arm = rig.ws.best_visible().unwrap() / 1000.0;
         let best_cam = cam.cam_to_arm.inverse_transform_point(&best_arm);
-        let mut depth = vec![0u16; (k.width * k.height) as usize];
+        let mut depth = rig.empty_depth();
         // Far fruit first in the list, so the sort has work to do.
-        let far = sphere(&cam, &mut depth, Point3::new(0.1, 0.0, 1.5), 0.045);
-        let near = sphere(&cam, &mut depth, best_cam, 0.045);
+        let far = sphere(cam, &mut depth, Point3::new(0.1, 0.0, 1.5), 0.045);
+        let near = sphere(cam, &mut depth, best_cam, 0.045);
         // A detection over a part of the image with no depth at all.
         let mut empty = far.clone();
         empty.mask = vec![false; depth.len()];
         empty.mask[..2000].iter_mut().for_each(|m| *m = true);
         empty.detection.bbox = [0.0, 0.0, 640.0, 4.0];
-        let out = locate(
-            &[far, near, empty],
-            &depth,
-            0.001,
-            &cam,
-            &ws,
-            &PoseSettings::default(),
-            &PeduncleSearch {
-                up_arm: robot.up,
-                settings: Default::default(),
-            },
-        );
+        let out = rig.locate(&[far, near, empty], &depth);
         assert_eq!(out.fruits.len(), 2);
         assert_eq!(out.rejected.len(), 1, "{:?}", out.rejected);
         let (a, b) = (&out.fruits[0], &out.fruits[1]);
@@ -287,5 +338,46 @@ mod tests {
         assert!(behind.partly_hidden());
         // Bare spheres: no stem above them.
         assert!(a.peduncle.is_err() && a.peduncle_arm_m.is_none());
+    }
+
+    #[test]
+    fn a_fruit_boxed_twice_is_located_once_from_its_larger_mask() {
+        let rig = Rig::builtin();
+        let cam = &rig.cam;
+        let width = cam.intrinsics.width as usize;
+        let mut depth = rig.empty_depth();
+        let c = Point3::new(0.0, 0.0, 0.4);
+        let whole = sphere(cam, &mut depth, c, 0.045);
+        // Its left 70 % boxed on its own, as a leaf across it makes the detector do, with the
+        // higher score, listed first; and a neighbour 10.5 cm to the right, a fruit of its own.
+        let mut piece = whole.clone();
+        let b = whole.detection.bbox;
+        let cut = b[0] + 0.7 * (b[2] - b[0]);
+        for (i, m) in piece.mask.iter_mut().enumerate() {
+            *m &= ((i % width) as f32) < cut;
+        }
+        piece.detection.bbox[2] = cut;
+        piece.detection.score = 0.95;
+        let neighbour = sphere(cam, &mut depth, Point3::new(0.105, 0.0, 0.4), 0.045);
+        let out = rig.locate(&[piece, whole, neighbour], &depth);
+        let instances: Vec<usize> = out.fruits.iter().map(|f| f.instance).collect();
+        assert_eq!(instances.len(), 2, "{:?}", out.rejected);
+        assert!(
+            instances.contains(&1) && instances.contains(&2),
+            "{instances:?}"
+        );
+        let whole = out.fruits.iter().find(|f| f.instance == 1).unwrap();
+        assert!(
+            (whole.pose.center_m - c).norm() < 0.005,
+            "{:?}",
+            whole.pose.center_m
+        );
+        assert_eq!(out.rejected.len(), 1);
+        let (bbox, why) = &out.rejected[0];
+        assert_eq!(bbox[2], cut);
+        assert!(
+            why.starts_with("the same fruit as the larger mask"),
+            "{why}"
+        );
     }
 }

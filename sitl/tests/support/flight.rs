@@ -51,13 +51,14 @@ pub fn fly(fault: Option<Fault>, conditions: Conditions, name: &str) -> Flight {
 
 /// As [`fly`], the companion configured by `v`.
 pub fn fly_with(v: Validated, fault: Option<Fault>, conditions: Conditions, name: &str) -> Flight {
-    fly_seeing(v, |_| {}, fault, conditions, name)
+    fly_seeing(v, |_| {}, short_mission(), fault, conditions, name)
 }
 
-/// As [`fly_with`], the companion's perception changed by `tweak` first.
+/// As [`fly_with`], the companion's perception changed by `tweak` first, flying `mission`.
 pub fn fly_seeing(
     v: Validated,
     tweak: impl FnOnce(&mut Pipeline),
+    mission: Mission,
     fault: Option<Fault>,
     conditions: Conditions,
     name: &str,
@@ -71,7 +72,7 @@ pub fn fly_seeing(
     let cfg = DemoConfig {
         seed: SEED,
         fruits: FRUITS,
-        mission: short_mission(),
+        mission,
         report_dir: Some(dir.clone()),
         fault,
         conditions,
