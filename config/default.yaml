@@ -173,6 +173,7 @@ harvest:
     tool_tolerance_deg: 3.0
     settle_s: 0.6               # s, allowed after a step's nominal end for its read-back to agree
     reach_wait_s: 3.0           # s, a refused correction is asked again this long (a hover wanders back)
+    steady_wait_s: 3.0          # s, at most, for the hover to come within half of AVO_HOVER_TOL before the arms go out
     # Correct each arm's move in from the latest vehicle pose just before it moves in
     # (attitude and drift compensation); false only to measure what it gives.
     compensate: true

@@ -121,6 +121,10 @@ pub struct Faults {
     pub latency_ms: u64,
     /// Nothing gets through either way.
     pub cut: bool,
+    /// The first take-off's COMMAND_ACK is lost, and its repeat is run afresh: refused, the
+    /// vehicle already flying. ArduCopter keeps no memory of commands and answers a repeat
+    /// so; the mock otherwise answers a repeat as it answered the first.
+    pub lose_takeoff_ack: bool,
 }
 
 /// What the mock reports about itself.
@@ -301,6 +305,8 @@ struct Mock {
     to_companion: Option<mpsc::Sender<Vec<u8>>>,
     to_gcs: Vec<mpsc::Sender<Vec<u8>>>,
     last_command: Option<(u32, MavResult, f64)>,
+    /// A take-off's ACK was lost to [`Faults::lose_takeoff_ack`] (it strikes once).
+    takeoff_ack_lost: bool,
     params: ParamTable,
     /// Rebooting until this mock time (s).
     booting_until: Option<f64>,
@@ -345,6 +351,7 @@ impl Mock {
             to_companion: None,
             to_gcs: Vec::new(),
             last_command: None,
+            takeoff_ack_lost: false,
             params,
             booting_until: None,
             booted_at: 0.0,
@@ -657,6 +664,18 @@ impl Mock {
             }
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         };
+        let lose = c.command == MavCmd::MAV_CMD_NAV_TAKEOFF
+            && !self.takeoff_ack_lost
+            && self
+                .faults
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .lose_takeoff_ack;
+        if lose {
+            // Forgotten as well as unanswered, so the repeat runs afresh.
+            self.takeoff_ack_lost = true;
+            return;
+        }
         self.last_command = Some((c.command as u32, r, now));
         self.ack(h, c.command, r);
     }

@@ -196,6 +196,8 @@ pub async fn fly(config: &Config, plan: &FlightPlan, say: impl Fn(&str)) -> Resu
     // Hover where the arms would work, under the drift guard.
     let anchor = link.latest_position().context("no position")?.ned_m;
     let mut guard = HoverGuard::new(anchor, link.param("AVO_HOVER_TOL"));
+    // At its own hover point it engages at once.
+    let _ = guard.engage(&anchor);
     let stops_before = link.safety().stops;
     say(&format!(
         "hovering {:.0} s at the tree under the drift guard (arm work needs perception and servos: not in this build)",

@@ -492,6 +492,7 @@ async fn main() -> Result<()> {
                 loss,
                 latency_ms,
                 cut: false,
+                lose_takeoff_ack: false,
             });
             // The handler is installed (first poll) before the line that promises it.
             let mut ctrl_c = std::pin::pin!(tokio::signal::ctrl_c());
@@ -620,6 +621,7 @@ async fn main() -> Result<()> {
                     loss: link_loss,
                     latency_ms,
                     full_disk: false,
+                    takeoff_ack_lost: false,
                 },
             };
             let s = avoharvest_sitl::demo::run(v, pipeline, cfg, say).await?;

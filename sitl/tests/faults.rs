@@ -363,6 +363,19 @@ fn a_lossy_link_does_not_stop_a_mission() {
     );
 }
 
+/// The take-off's ACK is lost; the repeat finds the vehicle flying and is refused, as
+/// ArduCopter refuses a user take-off once airborne. The climb says it went through.
+#[test]
+fn a_take_off_whose_ack_was_lost_goes_on_once_the_vehicle_climbs() {
+    completes(
+        Conditions {
+            takeoff_ack_lost: true,
+            ..Conditions::default()
+        },
+        "the repeated command was refused, but the vehicle is climbing",
+    );
+}
+
 #[test]
 fn a_slow_link_does_not_stop_a_mission() {
     completes(

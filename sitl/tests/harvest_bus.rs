@@ -19,12 +19,13 @@ use std::sync::Arc;
 use std::time::Duration;
 
 /// The world around the arms in this test: the planner to correct the moves in with, an abort after a given
-/// number of looks, and a clock that moves 10 ms a look.
+/// number of looks, a hover steady from a given time, and a clock that moves 10 ms a look.
 struct Around<'a> {
     planner: &'a Planner<'a>,
     clock: SimClock,
     looks: usize,
     abort_after: Option<usize>,
+    steady_at: Timestamp,
 }
 
 impl Surroundings for Around<'_> {
@@ -33,6 +34,9 @@ impl Surroundings for Around<'_> {
         self.abort_after
             .filter(|n| self.looks > *n)
             .map(|_| "operator abort".to_string())
+    }
+    fn unsteady(&mut self) -> Option<String> {
+        (self.clock.now() < self.steady_at).then(|| "hover 0.040 m from its hold point".into())
     }
     fn correct(
         &mut self,
@@ -77,7 +81,17 @@ impl Surroundings for Around<'_> {
     }
 }
 
-fn harvest(abort_after: Option<usize>) -> (Outcome, Vec<(f64, f64)>) {
+/// What a harvest on the bus left: its outcome, each joint's read-back against its stowed
+/// angle (deg), and how long after the harvest was begun the first step started (s).
+struct Harvest {
+    outcome: Outcome,
+    joints: Vec<(f64, f64)>,
+    first_step_s: Option<f64>,
+}
+
+/// A harvest aborted after `abort_after` looks, if given, the hover steady `steady_after_s`
+/// after it began (infinite: never).
+fn harvest(abort_after: Option<usize>, steady_after_s: f64) -> Harvest {
     let v = avoharvest::load_validated(None, None).unwrap();
     let cfg: Config = v.config.clone();
     let clock = SimClock::new(Timestamp::from_unix_us(1_800_000_000_000_000));
@@ -114,12 +128,18 @@ fn harvest(abort_after: Option<usize>) -> (Outcome, Vec<(f64, f64)>) {
     let plan = planner
         .plan(&fruit, &UnitQuaternion::identity(), home)
         .unwrap();
-    let mut seq = Sequence::new(plan, seq_cfg, clock.now()).unwrap();
+    let begun = clock.now();
+    let mut seq = Sequence::new(plan, seq_cfg, begun).unwrap();
     let mut around = Around {
         planner: &planner,
         clock: clock.clone(),
         looks: 0,
         abort_after,
+        steady_at: if steady_after_s.is_finite() {
+            begun.offset_secs(steady_after_s)
+        } else {
+            Timestamp::from_unix_us(u64::MAX)
+        },
     };
     let outcome = runner::run(&mut seq, &mut arms, &clock, &mut around);
     // Where the emulated servos really are, joint by joint, against the stowed pose.
@@ -136,14 +156,25 @@ fn harvest(abort_after: Option<usize>) -> (Outcome, Vec<(f64, f64)>) {
             errors.push((a.to_degrees(), h.to_degrees()));
         }
     }
-    (outcome, errors)
+    // The log's first line is the sequence's creation; the next, its first step.
+    let first_step_s = seq.log().get(1).map(|(t, _)| t.secs_since(begun));
+    Harvest {
+        outcome,
+        joints: errors,
+        first_step_s,
+    }
 }
 
 #[test]
 fn a_whole_harvest_runs_over_the_emulated_bus_and_both_arms_end_stowed() {
-    let (outcome, joints) = harvest(None);
-    assert_eq!(outcome, Outcome::Completed);
-    for (got, home) in joints {
+    let h = harvest(None, 0.0);
+    assert_eq!(h.outcome, Outcome::Completed);
+    assert!(
+        h.first_step_s.is_some_and(|t| t < 0.05),
+        "{:?}",
+        h.first_step_s
+    );
+    for (got, home) in h.joints {
         // Half a servo unit of rounding (0.12 deg) plus the joint tolerance.
         assert!((got - home).abs() < 2.0, "{got} vs home {home}");
     }
@@ -152,15 +183,44 @@ fn a_whole_harvest_runs_over_the_emulated_bus_and_both_arms_end_stowed() {
 #[test]
 fn an_abort_mid_harvest_over_the_bus_stows_both_arms() {
     // 250 looks at 10 ms: the fixer is on its way in.
-    let (outcome, joints) = harvest(Some(250));
-    match outcome {
+    let h = harvest(Some(250), 0.0);
+    match h.outcome {
         Outcome::Aborted { reason, stowed } => {
             assert!(stowed, "{reason}");
             assert_eq!(reason, "operator abort");
         }
         o => panic!("{o:?}"),
     }
-    for (got, home) in joints {
+    for (got, home) in h.joints {
+        assert!((got - home).abs() < 2.0, "{got} vs home {home}");
+    }
+}
+
+#[test]
+fn the_arms_go_out_only_once_the_hover_is_steady() {
+    let h = harvest(None, 1.0);
+    assert_eq!(h.outcome, Outcome::Completed);
+    let first = h.first_step_s.unwrap();
+    assert!((1.0..1.05).contains(&first), "first step {first} s in");
+}
+
+#[test]
+fn a_hover_never_steady_ends_the_harvest_before_an_arm_moves() {
+    let h = harvest(None, f64::INFINITY);
+    match &h.outcome {
+        Outcome::Aborted { reason, stowed } => {
+            assert!(stowed, "{reason}");
+            assert_eq!(
+                reason,
+                "hover 0.040 m from its hold point, still so after 3.0 s"
+            );
+        }
+        o => panic!("{o:?}"),
+    }
+    // Aborted at the wait's end, and no arm left home.
+    let first = h.first_step_s.unwrap();
+    assert!((3.0..3.05).contains(&first), "abort {first} s in");
+    for (got, home) in h.joints {
         assert!((got - home).abs() < 2.0, "{got} vs home {home}");
     }
 }

@@ -268,6 +268,7 @@ async fn hover_guard_reports_drift() {
     let p = r.link.latest_position().unwrap().ned_m;
     let tol = r.link.param("AVO_HOVER_TOL");
     let mut guard = HoverGuard::new(p, tol);
+    assert_eq!(guard.engage(&p), Ok(()));
     // A GPS glitch moves the estimate 30 cm: more than AVO_HOVER_TOL.
     r.mock.gps_glitch(Vector3::new(0.3, 0.0, 0.0), 2.0);
     let mut alarm = None;
@@ -300,6 +301,7 @@ async fn px4_offboard_needs_setpoints_first_and_commands_survive_loss_and_latenc
         loss: 0.05,
         latency_ms: 150,
         cut: false,
+        lose_takeoff_ack: false,
     });
     airborne_in_control(&r).await;
     assert!(Flavour::Px4.is_offboard(r.mock.state().custom_mode));

@@ -277,6 +277,11 @@ impl Surroundings for Aloft<'_> {
         ))
     }
 
+    fn unsteady(&mut self) -> Option<String> {
+        let p = self.link.latest_position();
+        self.guard.unsteady(p.as_ref().map(|p| &p.ned_m))
+    }
+
     fn correct(
         &mut self,
         arm: ArmId,

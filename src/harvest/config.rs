@@ -117,6 +117,8 @@ pub struct SequenceSettings {
     pub settle_s: f64,
     /// A refused correction is asked again for this long before the step fails (s).
     pub reach_wait_s: f64,
+    /// The arms wait this long at most for a steady hover before they go out (s).
+    pub steady_wait_s: f64,
     /// Correct each arm's move in from the latest vehicle pose just before it moves in
     /// (attitude and drift compensation); off only to measure what it gives.
     pub compensate: bool,
@@ -170,6 +172,7 @@ impl From<&HarvestConfig> for SequenceConfig {
             tool_tolerance_deg: s.tool_tolerance_deg,
             settle_s: s.settle_s,
             reach_wait_s: s.reach_wait_s,
+            steady_wait_s: s.steady_wait_s,
             compensate: s.compensate,
         }
     }
@@ -414,6 +417,7 @@ impl SequenceSettings {
         }
         v.positive(&k("settle_s"), self.settle_s, "0.6 is usual");
         v.non_negative(&k("reach_wait_s"), self.reach_wait_s);
+        v.non_negative(&k("steady_wait_s"), self.steady_wait_s);
     }
 }
 
@@ -613,6 +617,11 @@ mod tests {
                 "reach_wait_s: 3.0",
                 "reach_wait_s: -1",
                 "harvest.sequence.reach_wait_s",
+            ),
+            (
+                "steady_wait_s: 3.0",
+                "steady_wait_s: -1",
+                "harvest.sequence.steady_wait_s",
             ),
         ] {
             assert_eq!(invalid_keys(from, to), vec![key], "{to}");

@@ -3,8 +3,9 @@
 //! runtime.
 //!
 //! In: the sequence, the arms ([`ArmActuator`]), the clock, a corrector (the fruit
-//! re-expressed from the latest vehicle pose) and a stop check (the link's safety state, the
-//! hover guard, the operator). Out: the [`Outcome`], after every action was carried out.
+//! re-expressed from the latest vehicle pose), a stop check (the link's safety state, the
+//! hover guard, the operator) and a steadiness check before the arms go out. Out: the
+//! [`Outcome`], after every action was carried out.
 
 use crate::harvest::sequence::{Action, Feedback, Outcome, Sequence};
 use crate::model::robot::{ArmId, Joints};
@@ -16,6 +17,10 @@ use crate::time::Clock;
 pub trait Surroundings {
     /// A reason to stop now (abort, link lost, takeover, battery, hover drift), if any.
     fn stop_reason(&mut self) -> Option<String>;
+    /// Before the first arm moves: why the arms must not go out yet (the hover too far from
+    /// its hold point), if so. Asked until it says nothing, for at most
+    /// [`crate::harvest::sequence::SequenceConfig::steady_wait_s`].
+    fn unsteady(&mut self) -> Option<String>;
     /// `arm`'s move in of `plan`, corrected for the fruit re-expressed from the latest vehicle
     /// pose, with the arms standing at `standing` (gripper, fixer; see [`Action::Correct`]).
     fn correct(
@@ -46,10 +51,15 @@ pub fn run(
     clock: &dyn Clock,
     around: &mut impl Surroundings,
 ) -> Outcome {
-    let mut stopped = false;
+    // A stop while waiting for a steady hover, or none in time, ends it before anything moved.
+    let mut before = wait_steady(seq.config().steady_wait_s, clock, around);
+    let mut stopped = before.is_some();
     loop {
         let now = clock.now();
-        let mut actions = seq.tick(now);
+        let mut actions = match before.take() {
+            Some(why) => seq.abort(&why, now),
+            None => seq.tick(now),
+        };
         if !stopped {
             if let Some(why) = around.stop_reason() {
                 stopped = true;
@@ -64,6 +74,23 @@ pub fn run(
         }
         if let Some(o) = seq.outcome() {
             return o.clone();
+        }
+        around.pace();
+    }
+}
+
+/// Waits until `around` lets the arms out, for at most `wait_s`: `None` when it does, else
+/// the reason to end the harvest (a stop meanwhile, or the hover still unsteady).
+fn wait_steady(wait_s: f64, clock: &dyn Clock, around: &mut impl Surroundings) -> Option<String> {
+    let since = clock.now();
+    loop {
+        // Begun in a gust's excursion, the harvest would be aborted at once by the hover guard.
+        let why = around.unsteady()?;
+        if let Some(stop) = around.stop_reason() {
+            return Some(stop);
+        }
+        if clock.now().secs_since(since) >= wait_s {
+            return Some(format!("{why}, still so after {wait_s:.1} s"));
         }
         around.pace();
     }

@@ -86,6 +86,10 @@ pub struct SequenceConfig {
     /// where the vehicle is now) is asked again for this long before the step fails (s): a
     /// hovering vehicle wanders a few centimetres about its hold point and comes back.
     pub reach_wait_s: f64,
+    /// Before the first arm moves, the hover is waited for this long at most to be steady
+    /// (within [`crate::harvest::guard::STEADY_SHARE`] of the hover tolerance of its hold
+    /// point); then the harvest is aborted before anything moved (s).
+    pub steady_wait_s: f64,
     /// Correct each arm's move in from the latest vehicle pose just before it moves in
     /// (attitude and drift compensation; off only to measure what it gives).
     pub compensate: bool,
@@ -105,6 +109,7 @@ impl Default for SequenceConfig {
             tool_tolerance_deg: 3.0,
             settle_s: 0.6,
             reach_wait_s: 3.0,
+            steady_wait_s: 3.0,
             compensate: true,
         }
     }
@@ -468,6 +473,11 @@ impl Sequence {
             outcome: None,
             log: vec![(now, "start".into())],
         })
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &SequenceConfig {
+        &self.cfg
     }
 
     /// The outcome, once the sequence has ended.

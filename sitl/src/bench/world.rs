@@ -372,6 +372,16 @@ impl Surroundings for Around<'_> {
         Some(why)
     }
 
+    fn unsteady(&mut self) -> Option<String> {
+        // Held still, the vehicle is always steady.
+        let Vehicle::Hovering { link, .. } = self.vehicle else {
+            return None;
+        };
+        let (guard, _) = self.guard.as_mut()?;
+        let p = link.latest_position();
+        guard.unsteady(p.as_ref().map(|p| &p.ned_m))
+    }
+
     fn correct(
         &mut self,
         arm: ArmId,

@@ -176,6 +176,9 @@ pub struct Conditions {
     pub latency_ms: u64,
     /// The companion's tlog is on a full disk (`/dev/full`): every write fails.
     pub full_disk: bool,
+    /// The take-off's COMMAND_ACK is lost and the autopilot refuses its repeat
+    /// ([`crate::autopilot::Faults::lose_takeoff_ack`]).
+    pub takeoff_ack_lost: bool,
 }
 
 /// A disk that is always full: every write fails with "no space left on device".
@@ -424,6 +427,7 @@ pub async fn run(
         loss: cfg.conditions.loss,
         latency_ms: cfg.conditions.latency_ms,
         cut: false,
+        lose_takeoff_ack: cfg.conditions.takeoff_ack_lost,
     };
     sim.mock.set_faults(link_faults);
     say(&format!(
