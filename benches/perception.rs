@@ -1,8 +1,8 @@
 //! Perception benchmarks on a committed frame, one per stage that `perceive`'s `timing_ms`
-//! reports: `preprocess` (letterbox into the network input), `inference` (the network, at 1
-//! and 2 threads as `models/bench_ort.py` runs onnxruntime), `postprocess` (boxes, NMS,
-//! masks), `pose` (a pose, a workspace check and a stem fit per mask) and `total` (the whole
-//! pipeline, frame in to poses out).
+//! reports, each at 1 and 2 threads (`models/bench_ort.py` runs onnxruntime so):
+//! `preprocess` (letterbox into the network input), `inference` (the network),
+//! `postprocess` (boxes, NMS, masks), `pose` (a pose, a workspace check and a stem fit per
+//! mask) and `total` (the whole pipeline, frame in to poses out).
 //!
 //! The frame is `tests/fixtures/ultralytics/00019` (640x480 colour and 16-bit depth, the
 //! built-in D435 intrinsics), so the numbers do not move when the renderer changes;
@@ -58,13 +58,17 @@ fn bench(c: &mut Criterion) {
     let pools = [1, 2].map(|n| ComputePool::new(n).expect("compute pool"));
 
     let mut g = c.benchmark_group("perception");
-    g.bench_function(format!("preprocess/640x480_to_{w}x{h}"), |b| {
-        b.iter(|| {
-            p.detector
-                .preprocess(black_box(&frame.color), size)
-                .expect("input")
-        })
-    });
+    for pool in &pools {
+        p.detector.set_pool(pool);
+        let name = format!("preprocess/640x480_to_{w}x{h}_{}_threads", pool.threads());
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                p.detector
+                    .preprocess(black_box(&frame.color), size)
+                    .expect("input")
+            })
+        });
+    }
     for pool in &pools {
         p.detector.set_pool(pool);
         let det = &p.detector;
@@ -82,25 +86,34 @@ fn bench(c: &mut Criterion) {
         .infer(p.detector.preprocess(&frame.color, size).expect("input"))
         .expect("run");
     let instances = p.detector.postprocess(&raw).expect("decode");
-    g.bench_function(format!("postprocess/{}_masks", instances.len()), |b| {
-        b.iter(|| p.detector.postprocess(black_box(&raw)).expect("decode"))
-    });
     let camera = p.camera_for(k);
-    let located = || {
-        locate(
-            black_box(&instances),
-            &frame.depth,
-            frame.depth_scale_m,
-            &camera,
-            &p.workspace,
-            &p.pose,
-            &p.peduncle,
-        )
-    };
-    // A frame where nothing gets a pose would time only the rejections.
-    let fruits = located().fruits.len();
-    assert!(fruits > 0, "no fruit located in the fixture frame");
-    g.bench_function(format!("pose/{fruits}_fruits"), |b| b.iter(located));
+    for pool in &pools {
+        p.detector.set_pool(pool);
+        let (det, threads) = (&p.detector, pool.threads());
+        let name = format!("postprocess/{}_masks_{threads}_threads", instances.len());
+        g.bench_function(name, |b| {
+            b.iter(|| det.postprocess(black_box(&raw)).expect("decode"))
+        });
+        let located = || {
+            pool.run(|| {
+                locate(
+                    black_box(&instances),
+                    &frame.depth,
+                    frame.depth_scale_m,
+                    &camera,
+                    &p.workspace,
+                    &p.pose,
+                    &p.peduncle,
+                )
+            })
+        };
+        // A frame where nothing gets a pose would time only the rejections.
+        let fruits = located().fruits.len();
+        assert!(fruits > 0, "no fruit located in the fixture frame");
+        g.bench_function(format!("pose/{fruits}_fruits_{threads}_threads"), |b| {
+            b.iter(located)
+        });
+    }
     for pool in &pools {
         p.detector.set_pool(pool);
         g.bench_function(format!("total/{}_threads", pool.threads()), |b| {

@@ -1,6 +1,7 @@
-//! The one compute pool: a rayon pool that the detector's matrix products, the workspace build
-//! and the SITL renderer all run on, so that on the drone's two cores they take turns instead
-//! of three pools of "one thread per core" fighting over them.
+//! The one compute pool: a rayon pool that the detector (its network, letterbox and masks),
+//! the pose stage, the workspace build and the SITL renderer all run on, so that on the
+//! drone's two cores they take turns instead of three pools of "one thread per core" fighting
+//! over them.
 //!
 //! - **Who creates it**: the first user, lazily ([`shared`]); a binary that wants another size
 //!   calls [`init_shared`] before anything computes (`avoharvest --threads N`).
@@ -9,16 +10,20 @@
 //!   the compute pool may have every core.
 //! - **How tract uses it**: tract-linalg's `multithread-mm` takes an [`Executor`]; the detector
 //!   runs each inference inside `multithread_tract_scope(pool.tract_executor(), ..)`, which
-//!   installs it for that call only (no process-wide tract default is set).
-//! - **How rayon code uses it**: inside [`ComputePool::install`]; nothing in this workspace
-//!   uses rayon's global pool, which would be a second one.
+//!   installs it for that call only (no process-wide tract default is set), and runs the whole
+//!   network on one of the pool's threads, one network at a time
+//!   ([`ComputePool::install_alone`]).
+//! - **How rayon code uses it**: inside [`ComputePool::run`] or [`ComputePool::install`], with
+//!   [`map`] for loops that are the same on any thread count; nothing in this workspace uses
+//!   rayon's global pool, which would be a second one.
 //!
-//! A pool of one thread is allowed: tract then runs on the caller's thread, and rayon loops
-//! run on the pool's single worker. Code that claims the same result on any thread count
+//! A pool of one thread is allowed: tract then runs on the caller's thread, and so does the
+//! work given to [`ComputePool::run`]. Code that claims the same result on any thread count
 //! tests it with [`ComputePool::new`] at 1 and 2.
 
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 
+use rayon::prelude::*;
 use tract_linalg::multithread::Executor;
 
 /// Most threads accepted (a guard against a typo in `AVOHARVEST_THREADS`).
@@ -59,6 +64,8 @@ pub enum ThreadsError {
 #[derive(Clone)]
 pub struct ComputePool {
     pool: Arc<rayon::ThreadPool>,
+    /// Held while an [`ComputePool::install_alone`] caller's work runs in the pool.
+    alone: Arc<Mutex<()>>,
 }
 
 impl std::fmt::Debug for ComputePool {
@@ -81,6 +88,7 @@ impl ComputePool {
             .build()
             .map(|pool| Self {
                 pool: Arc::new(pool),
+                alone: Arc::new(Mutex::new(())),
             })
             .map_err(|source| ThreadsError::Build { threads, source })
     }
@@ -96,6 +104,33 @@ impl ComputePool {
         self.pool.install(op)
     }
 
+    /// Runs `op` where the pool can share its work out ([`map`]): inside the pool when it has
+    /// more than one thread, on the caller's thread when it has one (handing the work to a
+    /// single worker gains nothing and moves it off a warm core).
+    pub fn run<R: Send>(&self, op: impl FnOnce() -> R + Send) -> R {
+        if self.threads() > 1 {
+            self.pool.install(op)
+        } else {
+            op()
+        }
+    }
+
+    /// Runs `op` on the pool as [`ComputePool::install`] does, but never beside another
+    /// `install_alone` caller's `op`: the next one waits on its own thread, outside the pool.
+    /// For work that must not be taken up by a pool thread waiting inside another such work
+    /// (a tract network: its per-thread scratch stays borrowed across a matrix product, so a
+    /// second network started on that thread meanwhile panics). Called from one of the pool's
+    /// own threads, `op` runs there directly, unserialised, as a nested `install` would.
+    pub fn install_alone<R: Send>(&self, op: impl FnOnce() -> R + Send) -> R {
+        if self.pool.current_thread_index().is_some() {
+            return op();
+        }
+        // A panic in another caller's op poisons the lock but leaves nothing to repair: the
+        // guard protects no data, only the order.
+        let _alone = self.alone.lock().unwrap_or_else(PoisonError::into_inner);
+        self.pool.install(op)
+    }
+
     /// The executor that points tract-linalg's matrix products at this pool. One thread runs
     /// on the caller instead: no hand-off for nothing to gain.
     pub fn tract_executor(&self) -> Executor {
@@ -104,6 +139,18 @@ impl ComputePool {
         } else {
             Executor::MultiThread(Arc::clone(&self.pool))
         }
+    }
+}
+
+/// `f` over `items`, the results in their order: shared out over the pool's threads when
+/// called on one of them ([`ComputePool::run`], [`ComputePool::install`]), else one by one on
+/// the caller's thread (never on rayon's global pool). For loops whose items are independent,
+/// so that the answer is the same either way.
+pub fn map<T: Send, R: Send>(items: Vec<T>, f: impl Fn(T) -> R + Sync + Send) -> Vec<R> {
+    if rayon::current_thread_index().is_some() {
+        items.into_par_iter().map(f).collect()
+    } else {
+        items.into_iter().map(f).collect()
     }
 }
 
@@ -166,7 +213,6 @@ pub fn shared() -> &'static ComputePool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rayon::prelude::*;
 
     #[test]
     fn pools_run_on_their_own_threads() {
@@ -184,6 +230,53 @@ mod tests {
         assert!(matches!(two.tract_executor(), Executor::MultiThread(_)));
         let one = ComputePool::new(1).unwrap();
         assert!(matches!(one.tract_executor(), Executor::SingleThread));
+    }
+
+    #[test]
+    fn map_keeps_the_order_inside_a_pool_and_outside_one() {
+        let squares: Vec<u64> = (0..1000u64).map(|i| i * i).collect();
+        let outside = map((0..1000u64).collect(), |i| i * i);
+        assert_eq!(outside, squares);
+        let two = ComputePool::new(2).unwrap();
+        let names = two.run(|| {
+            map((0..64).collect(), |_| {
+                std::thread::current().name().map(String::from)
+            })
+        });
+        assert!(names
+            .iter()
+            .all(|n| n.as_deref().is_some_and(|n| n.starts_with("compute-"))));
+        assert_eq!(two.run(|| map((0..1000u64).collect(), |i| i * i)), squares);
+        // One thread: on the caller's thread, in order.
+        let one = ComputePool::new(1).unwrap();
+        let here = std::thread::current().id();
+        assert!(one
+            .run(|| map(vec![(); 8], |_| std::thread::current().id() == here))
+            .into_iter()
+            .all(|same| same));
+    }
+
+    #[test]
+    fn install_alone_runs_one_callers_work_at_a_time_on_the_pool() {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let two = ComputePool::new(2).unwrap();
+        let (inside, most) = (AtomicUsize::new(0), AtomicUsize::new(0));
+        std::thread::scope(|s| {
+            for _ in 0..4 {
+                s.spawn(|| {
+                    two.install_alone(|| {
+                        assert!(rayon::current_thread_index().is_some(), "off the pool");
+                        let now = inside.fetch_add(1, Ordering::SeqCst) + 1;
+                        most.fetch_max(now, Ordering::SeqCst);
+                        std::thread::sleep(std::time::Duration::from_millis(20));
+                        inside.fetch_sub(1, Ordering::SeqCst);
+                    })
+                });
+            }
+        });
+        assert_eq!(most.load(Ordering::SeqCst), 1);
+        // From a pool thread it runs there, without waiting on the lock it may hold.
+        assert_eq!(two.install(|| two.install_alone(|| 7)), 7);
     }
 
     #[test]

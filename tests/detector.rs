@@ -276,3 +276,35 @@ fn more_networks_than_threads_on_one_pool_at_once_give_what_each_gives_alone() {
         }
     });
 }
+
+#[test]
+fn the_whole_pipeline_gives_the_same_on_one_thread_and_on_two() {
+    // The letterbox's rows, the masks and the poses are shared out over the pool's threads,
+    // the network runs inside the pool: none of that may show in the answer.
+    let cfg = Config::builtin().unwrap();
+    let k = Intrinsics::from(cfg.camera.intrinsics);
+    let color = image::open(fixtures().join("00019.png")).unwrap().to_rgb8();
+    let depth = image::open(fixtures().join("00019_depth.png"))
+        .unwrap()
+        .into_luma16();
+    let frame = RgbdFrame {
+        intrinsics: k,
+        depth_scale_m: 0.001,
+        color: color.into_raw(),
+        depth: depth.into_raw(),
+        capture: avoharvest::time::Timestamp::default(),
+        seq: 0,
+    };
+    let mut p = Pipeline::new(
+        Detector::builtin(DecodeSettings::default()).unwrap(),
+        avoharvest::load_validated(None, Some(40.0)).unwrap(),
+    );
+    let [one, two] = [1, 2].map(|threads| {
+        p.detector
+            .set_pool(&avoharvest::threads::ComputePool::new(threads).unwrap());
+        p.run(&frame).unwrap()
+    });
+    assert!(one.located.fruits.len() >= 3, "{:?}", one.located.rejected);
+    assert_eq!(one.instances, two.instances);
+    assert_eq!(one.located, two.located);
+}

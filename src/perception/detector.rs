@@ -336,6 +336,11 @@ impl Detector {
         self.pool.threads()
     }
 
+    /// The pool the network and the masks are computed on (where the pose stage runs too).
+    pub fn pool(&self) -> &ComputePool {
+        &self.pool
+    }
+
     /// Letterboxes an RGB8 image of `size` (width, height) into the network input.
     pub fn preprocess(&self, rgb: &[u8], size: (u32, u32)) -> Result<Input, DetectorError> {
         let want = size.0 as usize * size.1 as usize * 3;
@@ -348,7 +353,7 @@ impl Detector {
             });
         }
         let letterbox = Letterbox::new(size, self.input);
-        let data = letterbox.tensor(rgb);
+        let data = self.pool.run(|| letterbox.tensor(rgb));
         let (w, h) = (self.input.0 as usize, self.input.1 as usize);
         let tensor = Tensor::from_shape(&[1, 3, h, w], &data)
             .map_err(|e| DetectorError::Run(format!("{e:#}")))?;
@@ -360,20 +365,29 @@ impl Detector {
         self.run_network(input, |plan, inputs| plan.run(inputs))
     }
 
-    /// Runs the network once through `run` (a plain run, or one that times its nodes) on the
-    /// caller's thread, its matrix products on the compute pool. Not the whole network inside
-    /// the pool, though that wakes fewer threads per product: a pool thread waiting inside
-    /// one product may take up another caller's network, and tract's per-thread scratch is
-    /// then borrowed twice (it panics; two perception tests side by side aborted that way).
+    /// Runs the network once through `run` (a plain run, or one that times its nodes). With
+    /// more than one thread the whole network runs on one of the pool's threads, so that each
+    /// matrix product splits from inside the pool and wakes only the others (handed in from
+    /// the caller's thread, every product woke the whole pool and the caller slept). One
+    /// network at a time per pool ([`ComputePool::install_alone`]): a pool thread waiting
+    /// inside one product must not take up another caller's network, or tract's per-thread
+    /// scratch is borrowed twice and it panics. One thread runs on the caller's thread.
     fn run_network(
         &self,
         input: Input,
-        run: impl FnOnce(&Plan, TVec<TValue>) -> TractResult<TVec<TValue>>,
+        run: impl FnOnce(&Plan, TVec<TValue>) -> TractResult<TVec<TValue>> + Send,
     ) -> Result<RawOutput, DetectorError> {
         let Input { letterbox, tensor } = input;
-        let out = multithread_tract_scope(self.executor.clone(), || {
-            run(&self.plan, tvec!(tensor.into()))
-        })
+        let network = || {
+            multithread_tract_scope(self.executor.clone(), || {
+                run(&self.plan, tvec!(tensor.into()))
+            })
+        };
+        let out = if self.pool.threads() > 1 {
+            self.pool.install_alone(network)
+        } else {
+            network()
+        }
         .map_err(|e| DetectorError::Run(format!("{e:#}")))?;
         Ok(RawOutput {
             letterbox,
@@ -382,14 +396,18 @@ impl Detector {
         })
     }
 
-    /// Boxes, NMS and one source-resolution mask per kept detection, best score first.
+    /// Boxes, NMS and one source-resolution mask per kept detection, best score first; the
+    /// masks are made in parallel on the detector's pool.
     pub fn postprocess(&self, raw: &RawOutput) -> Result<Vec<Instance>, DetectorError> {
         let dets = decode::detections(&raw.boxes.0, &raw.boxes.1, &raw.letterbox, &self.settings)?;
-        dets.into_iter()
-            .map(|d| {
-                let mask = decode::mask(&d, &raw.protos.0, &raw.protos.1, &raw.letterbox)?;
-                Ok(Instance { detection: d, mask })
+        self.pool
+            .run(|| {
+                threads::map(dets, |d| {
+                    let mask = decode::mask(&d, &raw.protos.0, &raw.protos.1, &raw.letterbox)?;
+                    Ok(Instance { detection: d, mask })
+                })
             })
+            .into_iter()
             .collect()
     }
 

@@ -112,7 +112,8 @@ fn roi(b: &[f32; 4]) -> Roi {
 }
 
 /// Poses (and stems, see [`peduncle`]) for every instance; `depth` is Z16 aligned to colour
-/// with `depth_scale` m per unit.
+/// with `depth_scale` m per unit. The instances are located in parallel when this is called on
+/// a compute pool ([`crate::threads::map`]); the answer is the same on any number of threads.
 pub fn locate(
     instances: &[Instance],
     depth: &[u16],
@@ -122,47 +123,45 @@ pub fn locate(
     s: &PoseSettings,
     stem: &PeduncleSearch,
 ) -> Located {
-    let mut out = Located::default();
-    for (i, inst) in instances.iter().enumerate() {
+    let one = |(i, inst): (usize, &Instance)| {
         let d = &inst.detection;
-        match estimate(
-            &inst.mask,
-            depth,
-            depth_scale,
-            &camera.intrinsics,
-            roi(&d.bbox),
-            s,
-        ) {
-            Ok(pose) => {
-                let arm = camera.cam_to_arm * pose.center_m;
-                let feasible = workspace
-                    .query(&(arm * 1000.0))
-                    .is_some_and(|c| c.task_feasible());
-                let ped = peduncle::for_instance(inst, depth, depth_scale, camera, &pose, stem);
-                let peduncle_arm_m = ped.as_ref().ok().map(|p| camera.cam_to_arm * p.grasp_m);
-                let up = camera.cam_to_arm.inverse_transform_vector(&stem.up_arm);
-                let shape_grasp_arm_m =
-                    camera.cam_to_arm * peduncle::shape_grasp(&pose, &up, &stem.settings);
-                out.fruits.push(Fruit {
-                    instance: i,
-                    score: d.score,
-                    class: d.class,
-                    bbox_px: d.bbox,
-                    mask_area_px: inst.mask_area(),
-                    at_frame_edge: at_frame_edge(
-                        &d.bbox,
-                        camera.intrinsics.width,
-                        camera.intrinsics.height,
-                    ),
-                    pose,
-                    position_arm_m: arm,
-                    feasible,
-                    peduncle: ped,
-                    peduncle_arm_m,
-                    shape_grasp_arm_m,
-                });
-            }
-            Err(e) => out.rejected.push((d.bbox, e.to_string())),
+        let roi = roi(&d.bbox);
+        let pose = estimate(&inst.mask, depth, depth_scale, &camera.intrinsics, roi, s)
+            .map_err(|e| (d.bbox, e.to_string()))?;
+        let arm = camera.cam_to_arm * pose.center_m;
+        let feasible = workspace
+            .query(&(arm * 1000.0))
+            .is_some_and(|c| c.task_feasible());
+        let ped = peduncle::for_instance(inst, depth, depth_scale, camera, &pose, stem);
+        let peduncle_arm_m = ped.as_ref().ok().map(|p| camera.cam_to_arm * p.grasp_m);
+        let up = camera.cam_to_arm.inverse_transform_vector(&stem.up_arm);
+        let shape_grasp_arm_m =
+            camera.cam_to_arm * peduncle::shape_grasp(&pose, &up, &stem.settings);
+        Ok(Fruit {
+            instance: i,
+            score: d.score,
+            class: d.class,
+            bbox_px: d.bbox,
+            mask_area_px: inst.mask_area(),
+            at_frame_edge: at_frame_edge(
+                &d.bbox,
+                camera.intrinsics.width,
+                camera.intrinsics.height,
+            ),
+            pose,
+            position_arm_m: arm,
+            feasible,
+            peduncle: ped,
+            peduncle_arm_m,
+            shape_grasp_arm_m,
+        })
+    };
+    let each = crate::threads::map(instances.iter().enumerate().collect(), one);
+    let mut out = Located::default();
+    for r in each {
+        match r {
+            Ok(f) => out.fruits.push(f),
+            Err(rejected) => out.rejected.push(rejected),
         }
     }
     // Of one fruit boxed more than once, the largest mask stands for it: the more of the

@@ -76,7 +76,8 @@ impl Letterbox {
     }
 
     /// The RGB8 image as the network's input tensor: 3 x H x W floats in [0, 1], row-major
-    /// per channel.
+    /// per channel. Rows are made in parallel when this is called on a compute pool
+    /// ([`crate::threads::map`]); the answer is the same on any thread count.
     pub fn tensor(&self, rgb: &[u8]) -> Vec<f32> {
         let (sw, sh) = (self.src.0 as usize, self.src.1 as usize);
         let (dw, dh) = (self.dst.0 as usize, self.dst.1 as usize);
@@ -85,22 +86,43 @@ impl Letterbox {
         let plane = dw * dh;
         let mut out = vec![f32::from(PAD_VALUE) / 255.0; 3 * plane];
         let (fx, fy) = (sw as f64 / iw as f64, sh as f64 / ih as f64);
-        let xs: Vec<(usize, usize, f64)> = (0..iw).map(|x| linear_taps(x, fx, sw)).collect();
-        for y in 0..ih {
-            let (y0, y1, wy) = linear_taps(y, fy, sh);
-            for (x, &(x0, x1, wx)) in xs.iter().enumerate() {
-                for c in 0..3 {
-                    let p = |xx: usize, yy: usize| f64::from(rgb[(yy * sw + xx) * 3 + c]);
-                    let top = p(x0, y0) * (1.0 - wx) + p(x1, y0) * wx;
-                    let bot = p(x0, y1) * (1.0 - wx) + p(x1, y1) * wx;
+        // Byte offsets of the two taps and the second's weight, per output column.
+        let xs: Vec<(usize, usize, f64)> = (0..iw)
+            .map(|x| {
+                let (x0, x1, wx) = linear_taps(x, fx, sw);
+                (x0 * 3, x1 * 3, wx)
+            })
+            .collect();
+        // Every output is a whole number over 255: one table instead of a division each.
+        let level: [f32; 256] = std::array::from_fn(|v| (v as f64 / 255.0) as f32);
+        let (r, rest) = out.split_at_mut(plane);
+        let (g, b) = rest.split_at_mut(plane);
+        let rows = r.chunks_mut(dw).zip(g.chunks_mut(dw)).zip(b.chunks_mut(dw));
+        let inner_rows: Vec<_> = rows.enumerate().skip(py).take(ih).collect();
+        crate::threads::map(inner_rows, |(row, ((r, g), b))| {
+            let (y0, y1, wy) = linear_taps(row - py, fy, sh);
+            let row0 = &rgb[y0 * sw * 3..(y0 + 1) * sw * 3];
+            let row1 = &rgb[y1 * sw * 3..(y1 + 1) * sw * 3];
+            for (c, plane_row) in [r, g, b].into_iter().enumerate() {
+                for (o, &(x0, x1, wx)) in plane_row[px..px + iw].iter_mut().zip(&xs) {
+                    let p = |row: &[u8], x: usize| f64::from(row[x + c]);
+                    let top = p(row0, x0) * (1.0 - wx) + p(row0, x1) * wx;
+                    let bot = p(row1, x0) * (1.0 - wx) + p(row1, x1) * wx;
                     // cv2 rounds to uint8 before Ultralytics divides by 255.
-                    let v = (top * (1.0 - wy) + bot * wy).round();
-                    out[c * plane + (y + py) * dw + (x + px)] = (v / 255.0) as f32;
+                    *o = level[round_half_away(top * (1.0 - wy) + bot * wy)];
                 }
             }
-        }
+        });
         out
     }
+}
+
+/// `v.round()` as an index, for `v` in 0..=255: halves away from zero, as `f64::round`, but
+/// without its library call (the letterbox rounds every one of its samples).
+fn round_half_away(v: f64) -> usize {
+    let whole = v as usize;
+    // `v - whole` is exact: `whole` is 0, or at least half of `v` (Sterbenz).
+    whole + usize::from(v - whole as f64 >= 0.5)
 }
 
 #[cfg(test)]
@@ -119,6 +141,80 @@ mod tests {
         // Odd padding: Ultralytics puts the extra pixel at the bottom/right.
         let l = Letterbox::new((100, 51), (100, 100));
         assert_eq!((l.inner, l.pad), ((100, 51), (0, 24)));
+    }
+
+    #[test]
+    fn rounding_takes_halves_away_from_zero_as_f64_round() {
+        for v in [
+            0.0,
+            0.25,
+            0.5,
+            1.5,
+            2.5,
+            2.4999999999999996,
+            254.5,
+            255.0,
+            127.49999999999999,
+        ] {
+            assert_eq!(round_half_away(v), v.round() as usize, "{v}");
+        }
+        // Every quarter (the weights of a 2:1 resize) and a sweep of awkward fractions.
+        for i in 0..=(255 * 4) {
+            let v = i as f64 / 4.0;
+            assert_eq!(round_half_away(v), v.round() as usize, "{v}");
+        }
+        for i in 0..100_000 {
+            let v = (i as f64 * 0.002_550_1).min(255.0);
+            assert_eq!(round_half_away(v), v.round() as usize, "{v}");
+        }
+    }
+
+    /// The letterbox sample by sample, straight from its definition (the reference the
+    /// row-wise [`Letterbox::tensor`] must equal bit for bit).
+    fn reference_tensor(l: &Letterbox, rgb: &[u8]) -> Vec<f32> {
+        let (sw, sh) = (l.src.0 as usize, l.src.1 as usize);
+        let (dw, dh) = (l.dst.0 as usize, l.dst.1 as usize);
+        let (iw, ih) = (l.inner.0 as usize, l.inner.1 as usize);
+        let mut out = vec![f32::from(PAD_VALUE) / 255.0; 3 * dw * dh];
+        let (fx, fy) = (sw as f64 / iw as f64, sh as f64 / ih as f64);
+        for y in 0..ih {
+            let (y0, y1, wy) = linear_taps(y, fy, sh);
+            for x in 0..iw {
+                let (x0, x1, wx) = linear_taps(x, fx, sw);
+                for c in 0..3 {
+                    let p = |xx: usize, yy: usize| f64::from(rgb[(yy * sw + xx) * 3 + c]);
+                    let top = p(x0, y0) * (1.0 - wx) + p(x1, y0) * wx;
+                    let bot = p(x0, y1) * (1.0 - wx) + p(x1, y1) * wx;
+                    let v = (top * (1.0 - wy) + bot * wy).round();
+                    let at = (y + l.pad.1 as usize) * dw + x + l.pad.0 as usize;
+                    out[c * dw * dh + at] = (v / 255.0) as f32;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn tensor_equals_the_per_sample_definition_at_any_gain() {
+        // A deterministic, busy image (every channel different, edges everywhere).
+        let (w, h) = (97u32, 61u32);
+        let rgb: Vec<u8> = (0..w * h * 3)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
+        for threads in [1, 2] {
+            let pool = crate::threads::ComputePool::new(threads).unwrap();
+            for dst in [(320, 256), (64, 64), (200, 40), (97, 61), (41, 96)] {
+                let l = Letterbox::new((w, h), dst);
+                let fast = pool.run(|| l.tensor(&rgb));
+                let slow = reference_tensor(&l, &rgb);
+                assert_eq!(fast.len(), slow.len());
+                let differ = fast
+                    .iter()
+                    .zip(&slow)
+                    .filter(|(a, b)| a.to_bits() != b.to_bits());
+                assert_eq!(differ.count(), 0, "{dst:?} on {threads} threads");
+            }
+        }
     }
 
     #[test]

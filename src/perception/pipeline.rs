@@ -144,18 +144,21 @@ impl Pipeline {
         let postprocess = ms(t);
         let t = Instant::now();
         let camera = self.camera_for(k);
-        let located = locate(
-            &instances,
-            &frame.depth,
-            frame.depth_scale_m,
-            &camera,
-            &self.workspace,
-            &self.pose,
-            &PeduncleSearch {
-                up_arm: *up_arm,
-                ..self.peduncle
-            },
-        );
+        let stem = PeduncleSearch {
+            up_arm: *up_arm,
+            ..self.peduncle
+        };
+        let located = self.detector.pool().run(|| {
+            locate(
+                &instances,
+                &frame.depth,
+                frame.depth_scale_m,
+                &camera,
+                &self.workspace,
+                &self.pose,
+                &stem,
+            )
+        });
         let pose = ms(t);
         Ok(Perceived {
             instances,
