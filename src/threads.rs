@@ -115,14 +115,15 @@ impl ComputePool {
         }
     }
 
-    /// Runs `op` on the pool as [`ComputePool::install`] does, but never beside another
-    /// `install_alone` caller's `op`: the next one waits on its own thread, outside the pool.
+    /// Runs `op` as [`ComputePool::run`] does, but never beside another `install_alone`
+    /// caller's `op` in the pool: the next one waits on its own thread, outside the pool.
     /// For work that must not be taken up by a pool thread waiting inside another such work
     /// (a tract network: its per-thread scratch stays borrowed across a matrix product, so a
-    /// second network started on that thread meanwhile panics). Called from one of the pool's
-    /// own threads, `op` runs there directly, unserialised, as a nested `install` would.
+    /// second network started on that thread meanwhile panics). With one thread `op` runs on
+    /// the caller's thread, outside the pool, so there is nothing to serialise; called from
+    /// one of the pool's own threads, it runs there directly, as a nested `install` would.
     pub fn install_alone<R: Send>(&self, op: impl FnOnce() -> R + Send) -> R {
-        if self.pool.current_thread_index().is_some() {
+        if self.threads() <= 1 || self.pool.current_thread_index().is_some() {
             return op();
         }
         // A panic in another caller's op poisons the lock but leaves nothing to repair: the
@@ -277,6 +278,10 @@ mod tests {
         assert_eq!(most.load(Ordering::SeqCst), 1);
         // From a pool thread it runs there, without waiting on the lock it may hold.
         assert_eq!(two.install(|| two.install_alone(|| 7)), 7);
+        // With one thread, on the caller's thread.
+        let here = std::thread::current().id();
+        let one = ComputePool::new(1).unwrap();
+        assert!(one.install_alone(|| std::thread::current().id() == here));
     }
 
     #[test]

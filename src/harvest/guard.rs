@@ -32,7 +32,7 @@ impl HoverGuard {
     /// drift (m), and the arms must stay stowed. Once engaged it stays so.
     pub fn engage(&mut self, ned_m: &Vector3<f64>) -> Result<(), f64> {
         let drift = self.drift_m(ned_m);
-        if !self.engaged && drift > self.tol_m * STEADY_SHARE {
+        if !self.engaged && drift > self.steady_m() {
             return Err(drift);
         }
         self.engaged = true;

@@ -371,7 +371,7 @@ impl Detector {
     /// the caller's thread, every product woke the whole pool and the caller slept). One
     /// network at a time per pool ([`ComputePool::install_alone`]): a pool thread waiting
     /// inside one product must not take up another caller's network, or tract's per-thread
-    /// scratch is borrowed twice and it panics. One thread runs on the caller's thread.
+    /// scratch is borrowed twice and it panics. With one thread it runs on the caller's.
     fn run_network(
         &self,
         input: Input,
@@ -383,12 +383,10 @@ impl Detector {
                 run(&self.plan, tvec!(tensor.into()))
             })
         };
-        let out = if self.pool.threads() > 1 {
-            self.pool.install_alone(network)
-        } else {
-            network()
-        }
-        .map_err(|e| DetectorError::Run(format!("{e:#}")))?;
+        let out = self
+            .pool
+            .install_alone(network)
+            .map_err(|e| DetectorError::Run(format!("{e:#}")))?;
         Ok(RawOutput {
             letterbox,
             boxes: output(&out, 0)?,
