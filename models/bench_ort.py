@@ -5,10 +5,13 @@
 or `avoharvest perceive ... --repeat N --threads T --json` (models/README.md, "Measuring
 speed"). Offline tooling only.
 
-    /tmp/venv/bin/python models/bench_ort.py [--model M] [--runs 200]
+    /tmp/venv/bin/python models/bench_ort.py [--model M] [--runs 200] [--head]
 
 Prints the median and quartiles of one inference at 1 and 2 intra-op threads (the network
-alone, on a real letterboxed frame, after 20 warm-up runs).
+alone, on a real letterboxed frame, after 20 warm-up runs). `--head` runs the graph the
+detector runs: the export cut before its box decoding (outputs: the detect head, the mask
+coefficients, the prototypes; `src/perception/detector.rs`, `detect_head`), so that the two
+times are of the same work; it needs the `onnx` package besides onnxruntime.
 
     /tmp/venv/bin/python models/bench_ort.py --profile [--runs 30] [--json]
 
@@ -39,16 +42,18 @@ def main():
     p.add_argument("--runs", type=int, default=200)
     p.add_argument("--profile", action="store_true", help="time each node (onnxruntime's profiler)")
     p.add_argument("--json", action="store_true", help="with --profile: one JSON object per thread count")
+    p.add_argument("--head", action="store_true", help="cut the box decoding off, as the detector does")
     a = p.parse_args()
+    model = head_only(a.model) if a.head else str(a.model)
     for threads in (1, 2):
         if a.profile:
-            profile(a.model, threads, a.runs, a.json)
+            profile(model, threads, a.runs, a.json)
             continue
         o = ort.SessionOptions()
         o.intra_op_num_threads = threads
         o.inter_op_num_threads = 1
         o.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        s = ort.InferenceSession(str(a.model), o, providers=["CPUExecutionProvider"])
+        s = ort.InferenceSession(model, o, providers=["CPUExecutionProvider"])
         inp = s.get_inputs()[0]
         x = np.random.default_rng(0).random(inp.shape, dtype=np.float32)
         for _ in range(20):
@@ -59,8 +64,28 @@ def main():
             s.run(None, {inp.name: x})
             t.append((time.perf_counter() - t0) * 1e3)
         q = statistics.quantiles(t, n=4)
-        print(f"onnxruntime {ort.__version__} {inp.shape} threads={threads}: "
+        print(f"onnxruntime {ort.__version__} {inp.shape}{' head' if a.head else ''} threads={threads}: "
               f"median {statistics.median(t):.2f} ms (q1 {q[0]:.2f}, q3 {q[2]:.2f}) over {a.runs}")
+
+
+def head_only(path):
+    """The export's bytes cut as the detector cuts it: output0 is cat(boxes, sigmoid(class
+    logits), mask coefficients), the logits split from the detect head; the outputs become
+    the head, the coefficients and the prototypes, and the box decoding goes."""
+    import onnx
+    import onnx.utils
+
+    # The extractor finds the new outputs' types among the inferred value infos.
+    m = onnx.shape_inference.infer_shapes(onnx.load(str(path)))
+    made = {o: n for n in m.graph.node for o in n.output}
+    cat = made[m.graph.output[0].name]
+    sigmoid = made[cat.input[1]]
+    split = made[sigmoid.input[0]]
+    assert (cat.op_type, sigmoid.op_type, split.op_type) == ("Concat", "Sigmoid", "Split"), \
+        "output0 is not a YOLOv8-seg detect head"
+    outputs = [split.input[0], cat.input[2], m.graph.output[1].name]
+    cut = onnx.utils.Extractor(m).extract_model([i.name for i in m.graph.input], outputs)
+    return cut.SerializeToString()
 
 
 def profile(model, threads, runs, as_json):
@@ -72,7 +97,7 @@ def profile(model, threads, runs, as_json):
     with tempfile.TemporaryDirectory() as tmp:
         o.enable_profiling = True
         o.profile_file_prefix = os.path.join(tmp, "ort")
-        s = ort.InferenceSession(str(model), o, providers=["CPUExecutionProvider"])
+        s = ort.InferenceSession(model, o, providers=["CPUExecutionProvider"])
         inp = s.get_inputs()[0]
         x = np.random.default_rng(0).random(inp.shape, dtype=np.float32)
         for _ in range(20 + runs):

@@ -2,6 +2,8 @@
 //! (any class count; the input size is read from the model), optimizes it once, and runs the
 //! three stages apart so that the caller can time them: [`Detector::preprocess`] (letterbox),
 //! [`Detector::infer`] (the network), [`Detector::postprocess`] (boxes, NMS, masks).
+//! The network runs up to the detect head: the export's box decoding, which decodes every
+//! anchor, is cut off the graph, and [`decode`] decodes the few anchors that score.
 //! The network's matrix products run on the shared compute pool ([`crate::threads`]).
 
 use std::path::{Path, PathBuf};
@@ -99,11 +101,12 @@ pub struct Input {
     tensor: Tensor,
 }
 
-/// The network's two raw outputs.
+/// The network's raw outputs (see [`decode`] for their layout).
 #[derive(Debug)]
 pub struct RawOutput {
     letterbox: Letterbox,
-    boxes: (Vec<usize>, Vec<f32>),
+    head: (Vec<usize>, Vec<f32>),
+    coefficients: (Vec<usize>, Vec<f32>),
     protos: (Vec<usize>, Vec<f32>),
 }
 
@@ -140,54 +143,36 @@ fn static_input(model: &InferenceModel) -> Option<(u32, u32)> {
     }
 }
 
-/// Moves every single-axis softmax that is not over the innermost axis onto it, between two
-/// axis moves. tract runs such a softmax on a generic strided path: YOLOv8's box head
-/// (distribution focal loss, a softmax over 16 bins on axis 1 of `[1, 16, 4, anchors]`) took
-/// 38 of 68 ms at 256 x 320 that way; the two copies and the contiguous kernel take well under
-/// one. Done after optimization, which would otherwise fold the moves back into the softmax.
-fn softmax_on_last_axis(mut model: TypedModel) -> TractResult<TypedModel> {
-    use tract_onnx::tract_core::ops::change_axes::AxisOp;
-    use tract_onnx::tract_core::ops::nn::Softmax;
-    let targets: Vec<usize> = model
-        .nodes
-        .iter()
-        .filter(|n| n.op_as::<Softmax>().is_some())
-        .map(|n| n.id)
-        .collect();
-    for id in targets {
-        let node = &model.nodes[id];
-        let Some(sm) = node.op_as::<Softmax>() else {
-            continue;
-        };
-        let rank = model.outlet_fact(node.inputs[0])?.rank();
-        let [axis] = sm.axes.as_slice() else {
-            continue;
-        };
-        let axis = *axis;
-        if axis + 1 == rank {
-            continue;
-        }
-        let mut patch = TypedModelPatch::default();
-        let mut wire = patch.tap_model(&model, node.inputs[0])?;
-        wire = patch.wire_node(
-            format!("{}.to_last", node.name),
-            AxisOp::Move(axis, rank - 1),
-            &[wire],
-        )?[0];
-        let last = Softmax {
-            axes: tvec!(rank - 1),
-            ..sm.clone()
-        };
-        wire = patch.wire_node(format!("{}.last", node.name), last, &[wire])?[0];
-        wire = patch.wire_node(
-            format!("{}.back", node.name),
-            AxisOp::Move(rank - 1, axis),
-            &[wire],
-        )?[0];
-        patch.shunt_outside(&model, OutletId::new(id, 0), wire)?;
-        patch.apply(&mut model)?;
+/// The detect head's raw outputs in an export whose first output is Ultralytics'
+/// `cat(dbox, cls.sigmoid(), mask coefficients)`: the tensor the box distributions and class
+/// logits are split from (`[1, 64 + nc, N]`) and the mask coefficients (`[1, 32, N]`). Found
+/// by the graph's shape (a concatenation of three, the second a sigmoid of the second part of
+/// a split), not by node names, which differ between exports.
+fn detect_head(model: &InferenceModel) -> Result<[OutletId; 2], String> {
+    let refuse = |what: &str| {
+        Err(format!(
+            "output0 is not a YOLOv8-seg detect head ({what}; expected the concatenation of \
+             decoded boxes, sigmoid class scores and mask coefficients)"
+        ))
+    };
+    let out0 = model.outputs[0];
+    let cat = model.node(out0.node);
+    if !cat.op.name().contains("Concat") || cat.inputs.len() != 3 {
+        return refuse(&format!(
+            "made by {} of {} inputs",
+            cat.op.name(),
+            cat.inputs.len()
+        ));
     }
-    Ok(model)
+    let sigmoid = model.node(cat.inputs[1].node);
+    if sigmoid.op.name() != "Sigmoid" || sigmoid.inputs.len() != 1 {
+        return refuse(&format!("its class scores made by {}", sigmoid.op.name()));
+    }
+    let split = model.node(sigmoid.inputs[0].node);
+    if !split.op.name().contains("Split") || sigmoid.inputs[0].slot != 1 {
+        return refuse(&format!("its class logits made by {}", split.op.name()));
+    }
+    Ok([split.inputs[0], cat.inputs[2]])
 }
 
 /// Output `i` of a run: its shape and values.
@@ -249,6 +234,11 @@ impl Detector {
                 ),
             ));
         }
+        let [head, coefficients] = detect_head(&model).map_err(|e| model_err(path, e))?;
+        let protos = model.outputs[1];
+        model
+            .select_output_outlets(&[head, coefficients, protos])
+            .map_err(|e| model_err(path, format!("{e:#}")))?;
         let input = match static_input(&model) {
             Some(i) => i,
             None => {
@@ -268,7 +258,6 @@ impl Detector {
         let parsed_ms = t0.elapsed().as_secs_f64() * 1e3;
         let plan = model
             .into_optimized()
-            .and_then(softmax_on_last_axis)
             .and_then(|m| m.into_runnable())
             .map_err(|e| model_err(path, format!("{e:#}")))?;
         let pool = threads::shared().clone();
@@ -285,16 +274,25 @@ impl Detector {
             .preprocess(&vec![0; (input.0 * input.1 * 3) as usize], input)
             .and_then(|i| det.infer(i))
             .map_err(|e| model_err(path, e))?;
-        match raw.boxes.0.as_slice() {
-            [1, c, _] if *c > 36 => det.classes = c - 36,
-            s => {
+        match (raw.head.0.as_slice(), raw.coefficients.0.as_slice()) {
+            ([1, c, n], [1, k, m])
+                if *c > 4 * decode::BINS && *k == decode::COEFFICIENTS && n == m =>
+            {
+                det.classes = c - 4 * decode::BINS
+            }
+            (h, c) => {
                 return Err(model_err(
                     path,
-                    format!("first output is {s:?}, expected [1, 4 + classes + 32, anchors]"),
+                    format!(
+                        "head {h:?} and mask coefficients {c:?}, expected [1, {} + classes, \
+                         anchors] and [1, {}, anchors]",
+                        4 * decode::BINS,
+                        decode::COEFFICIENTS
+                    ),
                 ))
             }
         }
-        if !matches!(raw.protos.0.as_slice(), [1, 32, _, _]) {
+        if !matches!(raw.protos.0.as_slice(), [1, k, _, _] if *k == decode::COEFFICIENTS) {
             return Err(model_err(
                 path,
                 format!(
@@ -389,15 +387,21 @@ impl Detector {
             .map_err(|e| DetectorError::Run(format!("{e:#}")))?;
         Ok(RawOutput {
             letterbox,
-            boxes: output(&out, 0)?,
-            protos: output(&out, 1)?,
+            head: output(&out, 0)?,
+            coefficients: output(&out, 1)?,
+            protos: output(&out, 2)?,
         })
     }
 
     /// Boxes, NMS and one source-resolution mask per kept detection, best score first; the
     /// masks are made in parallel on the detector's pool.
     pub fn postprocess(&self, raw: &RawOutput) -> Result<Vec<Instance>, DetectorError> {
-        let dets = decode::detections(&raw.boxes.0, &raw.boxes.1, &raw.letterbox, &self.settings)?;
+        let dets = decode::detections(
+            (&raw.head).into(),
+            (&raw.coefficients).into(),
+            &raw.letterbox,
+            &self.settings,
+        )?;
         self.pool
             .run(|| {
                 threads::map(dets, |d| {
@@ -418,3 +422,79 @@ impl Detector {
 
 #[cfg(test)]
 mod fuzz;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_head_decodes_every_anchor_as_the_export_does() {
+        // The export's whole graph, box decoding included, on the same input.
+        let whole = tract_onnx::onnx()
+            .model_for_read(&mut std::io::Cursor::new(BUILTIN_MODEL))
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .unwrap();
+        let det = Detector::builtin(DecodeSettings::default()).unwrap();
+        let img = image::open(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/ultralytics/00019.png"
+        ))
+        .unwrap()
+        .to_rgb8();
+        let input = det.preprocess(img.as_raw(), img.dimensions()).unwrap();
+        let out0 = whole.run(tvec!(input.tensor.clone().into())).unwrap();
+        let (shape, want) = output(&out0, 0).unwrap();
+        let raw = det.infer(input).unwrap();
+        let (n, nc) = (shape[2], det.classes());
+        assert_eq!(shape, [1, 4 + nc + decode::COEFFICIENTS, raw.head.0[2]]);
+        let anchors = decode::anchors(det.input_size());
+        let mut scored = 0;
+        for (i, &anchor) in anchors.iter().enumerate() {
+            let got = decode::anchor_box(&raw.head.1, n, i, anchor);
+            for (r, g) in got.iter().enumerate() {
+                let w = want[r * n + i];
+                assert!(
+                    (g - w).abs() < 2e-3,
+                    "anchor {i} row {r}: {g} vs the export's {w}"
+                );
+            }
+            for k in 0..nc {
+                let logit = raw.head.1[(4 * decode::BINS + k) * n + i];
+                let score = 1.0 / (1.0 + (-logit).exp());
+                let w = want[(4 + k) * n + i];
+                assert!(
+                    (score - w).abs() < 1e-5,
+                    "anchor {i} class {k}: {score} vs {w}"
+                );
+                scored += usize::from(w > 0.25);
+            }
+            for c in 0..decode::COEFFICIENTS {
+                let (g, w) = (raw.coefficients.1[c * n + i], want[(4 + nc + c) * n + i]);
+                assert!(
+                    (g - w).abs() < 1e-4,
+                    "anchor {i} coefficient {c}: {g} vs {w}"
+                );
+            }
+        }
+        assert!(
+            scored > 5,
+            "only {scored} anchors score on a frame with fruit"
+        );
+    }
+
+    #[test]
+    fn a_model_without_the_detect_head_is_refused_with_what_was_found() {
+        // The tiny model's graph, its first output replaced by the mask prototypes' producer.
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/tiny-3class-dynamic.onnx"
+        );
+        let mut model = tract_onnx::onnx().model_for_path(path).unwrap();
+        assert!(detect_head(&model).is_ok());
+        let protos = model.outputs[1];
+        model.select_output_outlets(&[protos, protos]).unwrap();
+        let e = detect_head(&model).unwrap_err();
+        assert!(e.contains("not a YOLOv8-seg detect head"), "{e}");
+    }
+}
