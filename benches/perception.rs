@@ -13,36 +13,23 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::Duration;
 
-use avoharvest::config::Config;
-use avoharvest::model::camera::Intrinsics;
 use avoharvest::perception::decode::DecodeSettings;
 use avoharvest::perception::detector::Detector;
 use avoharvest::perception::fruits::locate;
 use avoharvest::perception::pipeline::Pipeline;
-use avoharvest::perception::source::RgbdFrame;
+use avoharvest::perception::source::{load_frame_files, RgbdFrame};
 use avoharvest::threads::ComputePool;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 /// The fixture frame the `perceive` process tests use too.
 fn fixture_frame() -> RgbdFrame {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/ultralytics");
-    let k = Intrinsics::from(Config::builtin().expect("config").camera.intrinsics);
-    let color = image::open(dir.join("00019.png"))
-        .expect("colour")
-        .to_rgb8();
-    let depth = image::open(dir.join("00019_depth.png"))
-        .expect("depth")
-        .into_luma16();
-    assert_eq!(color.dimensions(), (k.width, k.height));
-    assert_eq!(depth.dimensions(), (k.width, k.height));
-    RgbdFrame {
-        intrinsics: k,
-        depth_scale_m: 0.001,
-        color: color.into_raw(),
-        depth: depth.into_raw(),
-        capture: avoharvest::time::Timestamp::default(),
-        seq: 0,
-    }
+    load_frame_files(
+        &dir.join("00019.png"),
+        &dir.join("00019_depth.png"),
+        &dir.join("intrinsics.yaml"),
+    )
+    .expect("fixture frame")
 }
 
 fn bench(c: &mut Criterion) {

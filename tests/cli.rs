@@ -402,28 +402,11 @@ fn run_refuses_a_corrupt_config_or_mission_before_connecting() {
     assert!(!dir.join("logs").exists(), "a log was started");
 }
 
-/// An intrinsics file for the fixture frames (the built-in D435 colour stream at 640x480),
-/// named by `test` so that tests running at once do not remove each other's.
-fn fixture_intrinsics(test: &str) -> std::path::PathBuf {
-    let k = avoharvest::config::Config::builtin()
-        .unwrap()
-        .camera
-        .intrinsics;
-    let p = std::env::temp_dir().join(format!("avoharvest-k-{test}-{}.yaml", std::process::id()));
-    std::fs::write(
-        &p,
-        format!(
-            "width: {}\nheight: {}\nfx: {}\nfy: {}\ncx: {}\ncy: {}\ndepth_scale_m: 0.001\n",
-            k.width, k.height, k.fx, k.fy, k.cx, k.cy
-        ),
-    )
-    .unwrap();
-    p
-}
+/// The fixture frames' intrinsics file (the built-in D435 colour stream at 640x480).
+const FIXTURE_INTRINSICS: &str = "tests/fixtures/ultralytics/intrinsics.yaml";
 
 #[test]
 fn perceive_locates_fruit_closest_first_and_draws_an_overlay() {
-    let k = fixture_intrinsics("overlay");
     let png = std::env::temp_dir().join(format!("avoharvest-ov-{}.png", std::process::id()));
     let perceive = |color: &str, depth: &str, more: &[&str]| {
         let mut args = vec![
@@ -433,7 +416,7 @@ fn perceive_locates_fruit_closest_first_and_draws_an_overlay() {
             "--depth",
             depth,
             "--intrinsics",
-            k.to_str().unwrap(),
+            FIXTURE_INTRINSICS,
         ];
         args.extend_from_slice(more);
         avoharvest(&args)
@@ -490,12 +473,10 @@ fn perceive_locates_fruit_closest_first_and_draws_an_overlay() {
     let (rc, _, err) = perceive(color, "tests/fixtures/ultralytics/00009_mask0.png", &[]);
     assert_ne!(rc, 0);
     assert!(err.contains("16-bit"), "{err}");
-    std::fs::remove_file(&k).ok();
 }
 
 #[test]
 fn perceive_repeat_reports_warm_medians_beside_the_cold_run() {
-    let k = fixture_intrinsics("repeat");
     let perceive = |more: &[&str]| {
         let mut args = vec![
             "perceive",
@@ -504,7 +485,7 @@ fn perceive_repeat_reports_warm_medians_beside_the_cold_run() {
             "--depth",
             "tests/fixtures/ultralytics/00019_depth.png",
             "--intrinsics",
-            k.to_str().unwrap(),
+            FIXTURE_INTRINSICS,
             "--json",
         ];
         args.extend_from_slice(more);
@@ -574,7 +555,6 @@ fn perceive_repeat_reports_warm_medians_beside_the_cold_run() {
         );
         assert!(out.is_empty(), "{flag} {bad}: {out}");
     }
-    std::fs::remove_file(&k).ok();
 }
 
 #[test]

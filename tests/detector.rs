@@ -9,7 +9,7 @@ use avoharvest::model::camera::Intrinsics;
 use avoharvest::perception::decode::DecodeSettings;
 use avoharvest::perception::detector::{Detector, DetectorError, BUILTIN_MODEL};
 use avoharvest::perception::pipeline::Pipeline;
-use avoharvest::perception::source::RgbdFrame;
+use avoharvest::perception::source::{load_frame_files, RgbdFrame};
 
 fn fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/ultralytics")
@@ -281,20 +281,14 @@ fn more_networks_than_threads_on_one_pool_at_once_give_what_each_gives_alone() {
 fn the_whole_pipeline_gives_the_same_on_one_thread_and_on_two() {
     // The letterbox's rows, the masks and the poses are shared out over the pool's threads,
     // the network runs inside the pool: none of that may show in the answer.
-    let cfg = Config::builtin().unwrap();
-    let k = Intrinsics::from(cfg.camera.intrinsics);
-    let color = image::open(fixtures().join("00019.png")).unwrap().to_rgb8();
-    let depth = image::open(fixtures().join("00019_depth.png"))
-        .unwrap()
-        .into_luma16();
-    let frame = RgbdFrame {
-        intrinsics: k,
-        depth_scale_m: 0.001,
-        color: color.into_raw(),
-        depth: depth.into_raw(),
-        capture: avoharvest::time::Timestamp::default(),
-        seq: 0,
-    };
+    let frame = load_frame_files(
+        &fixtures().join("00019.png"),
+        &fixtures().join("00019_depth.png"),
+        &fixtures().join("intrinsics.yaml"),
+    )
+    .unwrap();
+    let builtin = Intrinsics::from(Config::builtin().unwrap().camera.intrinsics);
+    assert_eq!(frame.intrinsics, builtin, "the fixtures' intrinsics.yaml");
     let mut p = Pipeline::new(
         Detector::builtin(DecodeSettings::default()).unwrap(),
         avoharvest::load_validated(None, Some(40.0)).unwrap(),
